@@ -86,6 +86,33 @@ def test_fit_head_keeps_the_alphabet(fitted):
     np.testing.assert_allclose(before, F)  # same seed, same data: same alphabet
 
 
+def test_heads_default_penalties():
+    from tinyplaces.recognition.recognizer import DEFAULT_C, make_head
+
+    assert make_head("softmax").C == DEFAULT_C["softmax"] == 0.01
+    assert make_head("svm").C == DEFAULT_C["svm"] == 0.001
+    assert make_head("svm", C=0.5).C == 0.5
+    X, y = rooms_data(20)
+    assert PlaceRecognizer(head="svm", **SMALL).fit(X, y).pipeline_[-1].C == 0.001
+    with pytest.raises(ValueError, match="head must be"):
+        make_head("tree")
+
+
+def test_svm_intercept_is_practically_unpenalised():
+    """Exact oracle: with features that carry nothing (all zero) the weights are 0 and
+    the squared-hinge optimum of the intercept alone is b* = (n_pos - n_neg) / n
+    (minimise n_neg (1 + b)^2 + n_pos (1 - b)^2). A penalised intercept (liblinear's
+    default scale 1) is shrunk towards 0: -0.48 instead of -0.6 here, which with strong
+    penalties and unbalanced rooms cost the SVM head 15-18 points of accuracy."""
+    from tinyplaces.recognition.recognizer import make_head
+
+    y = np.array(["CR"] * 1600 + ["KT"] * 400)  # CR is the negative class (classes_[0])
+    svm = make_head("svm").fit(np.zeros((len(y), 5)), y)
+    b_star = (400 - 1600) / 2000
+    assert abs(svm.intercept_[0] - b_star) < 1e-3 * abs(b_star)
+    np.testing.assert_allclose(svm.coef_, 0.0, atol=1e-12)
+
+
 def test_svm_head_and_pixels_features():
     X, y = rooms_data(20)
     svm = PlaceRecognizer(head="svm", **SMALL).fit(X, y)

@@ -128,7 +128,8 @@ def _rates(y, proba, classes, svm_pred, pix_pred, hmm_proba, threshold, hmm_scal
 
 def run_protocol(tiny, labels, cells, *, sequence_ids=None, temporal=True,
                  hidden_layer_sizes=(256, 128), n_iter=100, batch_size=100,
-                 dbn_params=None, backend="numpy", C=0.01, whitening_params=None,
+                 dbn_params=None, backend="numpy", C=0.01, svm_C=0.001,
+                 whitening_params=None,
                  max_iter=1000, threshold=0.55, smoothing=1.0, max_dbn_frames=None,
                  random_state=0, progress=None):
     """Run the paper's protocol on decoded tiny images.
@@ -147,7 +148,13 @@ def run_protocol(tiny, labels, cells, *, sequence_ids=None, temporal=True,
         Run the HMM filter (needs time order; False for unordered image folders).
     hidden_layer_sizes, n_iter, batch_size, dbn_params, backend
         DBN settings, see :class:`tinyplaces.PlaceRecognizer`.
-    C, max_iter : classifier settings (the same for softmax, SVM and pixel softmax).
+    C : float, default=0.01
+        Inverse L2 penalty of the softmax heads (on DBN features and on pixels).
+    svm_C : float, default=0.001
+        Inverse L2 penalty of the SVM head (see ``recognizer.DEFAULT_C`` for why it is
+        smaller than the softmax's).
+    max_iter : int, default=1000
+        Iterations of the classifiers' solvers.
     whitening_params : dict or None
         See :class:`tinyplaces.PlaceRecognizer` (None: ``{"epsilon": 0.01}``).
     threshold : float, default=0.55
@@ -208,7 +215,7 @@ def run_protocol(tiny, labels, cells, *, sequence_ids=None, temporal=True,
              f"{cell['train_condition'] or 'train/'}", 0.1 + 0.9 * i / len(cells))
         tr = cell["train"]
         soft = make_head("softmax", C=C, max_iter=max_iter).fit(F[tr], labels[tr])
-        svm = make_head("svm", C=C, max_iter=max_iter,
+        svm = make_head("svm", C=svm_C, max_iter=max_iter,
                         random_state=random_state).fit(F[tr], labels[tr])
         pix = make_head("softmax", C=C, max_iter=max_iter).fit(W[tr], labels[tr])
         classes = soft.classes_

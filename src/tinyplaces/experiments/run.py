@@ -274,7 +274,7 @@ def reproduce(*, cold=None, folder=None, out="report", quick=False, random_state
         "config": {"quick": bool(quick), "threshold": 0.55, "n_iter": mode["n_iter"],
                    "max_dbn_frames": mode["max_dbn_frames"],
                    "hidden_layer_sizes": list(mode["hidden_layer_sizes"]),
-                   "batch_size": 100, "backend": backend, "head_C": 0.01,
+                   "batch_size": 100, "backend": backend, "head_C": 0.01, "svm_C": 0.001,
                    "whitening_epsilon": 0.01, "whitening_unit_variance": False,
                    "hmm_smoothing": 1.0, "label": "category", "temporal": temporal},
         "seeds": {"random_state": int(random_state)},
@@ -309,7 +309,7 @@ def _training_split(path):
 
 
 def train_model(data, model_path, *, labs=None, parts=None, sequences=None, conditions=None,
-                head="softmax", hidden_layer_sizes=(256, 128), n_iter=100, C=0.01,
+                head="softmax", hidden_layer_sizes=(256, 128), n_iter=100, C=None,
                 max_frames=None, backend="numpy", random_state=0, cache=None):
     """Fit a PlaceRecognizer on a data set (its ``train/`` if it has one) and save it.
 

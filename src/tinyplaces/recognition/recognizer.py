@@ -37,28 +37,48 @@ from tinyplaces._validation import Interval, StrOptions, validate_parameter_cons
 from tinyplaces.recognition.decision import decide
 from tinyplaces.recognition.temporal import HMMFilter
 
-__all__ = ["DEFAULT_TINY", "DEFAULT_WHITENING", "PlaceRecognizer", "make_head"]
+__all__ = ["DEFAULT_C", "DEFAULT_TINY", "DEFAULT_WHITENING", "PlaceRecognizer", "make_head"]
 
 DEFAULT_TINY = {"n_jobs": -1}
 DEFAULT_WHITENING = {"epsilon": 0.01}
 
 
-def make_head(head="softmax", *, C=0.01, max_iter=1000, random_state=None):
+# Inverse L2 penalty of each head on standardised features. The two losses differ in
+# scale (the squared hinge is several times the log-loss near the margin), so the same C
+# is not the same regularisation: on a development world (the simulated world of seed 1,
+# not the default world of seed 0 that the report shows) the single-frame accuracy across
+# illuminations peaked at C = 0.003-0.01 for softmax and 0.0003-0.001 for the SVM.
+DEFAULT_C = {"softmax": 0.01, "svm": 0.001}
+
+# liblinear treats the intercept as one more feature of value ``intercept_scaling`` and
+# penalises its weight like the others; with the strong penalty above and unbalanced rooms
+# (half the frames are corridor) an intercept penalised at scale 1 is shrunk far from the
+# class frequencies and the SVM lost 15-18 points against softmax. At scale 100 its
+# penalty is 1e-4 of a weight's, i.e. practically unpenalised, as in the textbook SVM
+# (and as scikit-learn's LogisticRegression leaves its intercept).
+_SVM_INTERCEPT_SCALING = 100.0
+
+
+def make_head(head="softmax", *, C=None, max_iter=1000, random_state=None):
     """The classifier on top of the features: softmax regression or a linear SVM.
 
     ``"softmax"`` is scikit-learn's multinomial :class:`~sklearn.linear_model.
-    LogisticRegression` (lbfgs, L2 penalty ``1 / C``); ``"svm"`` a one-vs-rest
-    :class:`~sklearn.svm.LinearSVC` (squared hinge, L2 penalty ``1 / C``).
+    LogisticRegression` (lbfgs, L2 penalty ``1 / C``, intercept not penalised); ``"svm"``
+    a one-vs-rest :class:`~sklearn.svm.LinearSVC` (squared hinge, L2 penalty ``1 / C``,
+    ``intercept_scaling=100`` so that the intercept is practically not penalised either).
+    ``C=None`` takes the head's default, ``DEFAULT_C[head]`` (0.01 softmax, 0.001 SVM).
     """
+    if head not in DEFAULT_C:
+        raise ValueError(f"head must be 'softmax' or 'svm'; got {head!r}.")
+    C = DEFAULT_C[head] if C is None else C
     if head == "softmax":
         from sklearn.linear_model import LogisticRegression
 
         return LogisticRegression(C=C, max_iter=max_iter, random_state=random_state)
-    if head == "svm":
-        from sklearn.svm import LinearSVC
+    from sklearn.svm import LinearSVC
 
-        return LinearSVC(C=C, max_iter=max_iter, random_state=random_state)
-    raise ValueError(f"head must be 'softmax' or 'svm'; got {head!r}.")
+    return LinearSVC(C=C, intercept_scaling=_SVM_INTERCEPT_SCALING, max_iter=max_iter,
+                     random_state=random_state)
 
 
 class PlaceRecognizer(ClassifierMixin, BaseEstimator):
@@ -98,11 +118,13 @@ class PlaceRecognizer(ClassifierMixin, BaseEstimator):
         True}`` rescales them to the unit variance the Gaussian RBM (sigma = 1) assumes,
         which on the default simulated world changed the mean softmax accuracy by -0.4
         points (72.3 % vs 72.7 %), so it is not the default.
-    C : float, default=0.01
-        Inverse L2 penalty of the classifier (on standardised features). Strong, because a
-        robot's frames are highly correlated: a 1,000-frame sequence holds far fewer
-        independent views, and a weak penalty makes the softmax over-confident under a new
-        illumination, which defeats the confidence threshold.
+    C : float or None, default=None
+        Inverse L2 penalty of the classifier (on standardised features); None takes the
+        head's default, 0.01 for softmax and 0.001 for the SVM (``DEFAULT_C``; the two
+        losses differ in scale). Strong, because a robot's frames are highly correlated: a
+        1,000-frame sequence holds far fewer independent views, and a weak penalty makes
+        the softmax over-confident under a new illumination, which defeats the confidence
+        threshold.
     max_iter : int, default=1000
         Iterations of the classifier's solver.
     threshold : float in [0, 1] or None, default=0.55
@@ -159,7 +181,7 @@ class PlaceRecognizer(ClassifierMixin, BaseEstimator):
         "backend": [StrOptions({"numpy", "torch"})],
         "tiny_params": [dict, None],
         "whitening_params": [dict, None],
-        "C": [Interval(Real, 0, None, closed="neither")],
+        "C": [Interval(Real, 0, None, closed="neither"), None],
         "max_iter": [Interval(Integral, 1, None, closed="left")],
         "threshold": [Interval(Real, 0, 1, closed="both"), None],
         "unknown_label": [str],
@@ -170,7 +192,7 @@ class PlaceRecognizer(ClassifierMixin, BaseEstimator):
 
     def __init__(self, head="softmax", features="dbn", hidden_layer_sizes=(256, 128),
                  n_iter=100, batch_size=100, dbn_params=None,
-                 backend="numpy", tiny_params=None, whitening_params=None, C=0.01,
+                 backend="numpy", tiny_params=None, whitening_params=None, C=None,
                  max_iter=1000, threshold=0.55, unknown_label="unknown", temporal_smoothing=1.0,
                  random_state=None, verbose=0):
         self.head = head
