@@ -7,6 +7,7 @@ import pytest
 
 from tinyplaces.datasets import FrameIndex
 from tinyplaces.experiments import cold_cells, folder_cells, render_report, run_protocol
+from tinyplaces.experiments.protocol import visit_vote
 from tinyplaces.recognition import threshold_scores
 
 ROOMS = ["CR", "KT", "PA", "1PO"]
@@ -111,6 +112,37 @@ def test_threshold_and_filter_help_on_this_world(protocol_run):
     assert s["threshold"] > s["no_threshold"]
     assert s["temporal"] > s["no_threshold"]
     assert s["threshold_gain"] == pytest.approx(s["threshold"] - s["no_threshold"])
+
+
+def test_visit_vote_against_enumeration():
+    """Oracle: per true visit, the majority decision is the constant label of best
+    accuracy; checked by trying every label on every visit (brute force)."""
+    rng = np.random.default_rng(3)
+    rooms = np.array(["CR", "KT", "PA", "TL"])
+    y = np.repeat(rng.choice(rooms, 12), rng.integers(1, 9, 12))
+    pred = np.where(rng.random(len(y)) < 0.55, y, rng.choice(rooms, len(y)))
+    lengths = np.array([len(y) // 3, len(y) - len(y) // 3])
+    vote = visit_vote(y, pred, lengths)
+    t = 0
+    for n in lengths:
+        ys = y[t:t + n]
+        cut = np.r_[0, np.flatnonzero(ys[1:] != ys[:-1]) + 1, n] + t
+        for a, b in zip(cut[:-1], cut[1:]):
+            assert len(set(vote[a:b])) == 1  # one room per visit
+            assert np.sum(pred[a:b] == vote[a]) == max(np.sum(pred[a:b] == r) for r in rooms)
+        t += n
+    # a run of one label across the sequence boundary is two visits
+    assert visit_vote(["CR"] * 4, ["CR", "CR", "KT", "KT"], [2, 2]).tolist() == \
+        ["CR", "CR", "KT", "KT"]
+    assert visit_vote(["CR"] * 4, ["CR", "CR", "KT", "KT"]).tolist() == ["CR"] * 4
+
+
+def test_visit_vote_oracle_is_reported(protocol_run):
+    *_, results, _, _ = protocol_run
+    s = results["summary"]
+    for cell in results["table1"]:
+        assert 0.0 <= cell["visit_vote_oracle"] <= 1.0
+    assert s["visit_vote_gain"] == pytest.approx(s["visit_vote_oracle"] - s["no_threshold"])
 
 
 def test_curve_consistent_with_threshold_scores(protocol_run):

@@ -10,9 +10,11 @@
    the confidence threshold (``threshold``: accuracy on accepted frames, with
    ``acceptance``), the forward HMM filter over each test sequence (``temporal``, plus
    ``temporal_threshold`` / ``temporal_acceptance``; ``temporal_scaled_likelihood`` is the
-   same filter fed scaled likelihoods instead of posteriors, an ablation), and the
-   same softmax on the whitened pixels without the DBN (``pixels_softmax``). Rates are
-   pooled over frames.
+   same filter fed scaled likelihoods instead of posteriors, an ablation), the
+   visit-vote oracle (``visit_vote_oracle``: each true room visit takes the majority of
+   its single-frame decisions, a yardstick for what temporal integration can give, see
+   :func:`visit_vote`), and the same softmax on the whitened pixels without the DBN
+   (``pixels_softmax``). Rates are pooled over frames.
 4. The accuracy-coverage curve pools every cell's test frames.
 
 Everything works on arrays already decoded (a tiny-image store), so each frame is decoded
@@ -36,9 +38,9 @@ from tinyplaces.recognition.decision import (
     threshold_scores,
 )
 from tinyplaces.recognition.recognizer import PlaceRecognizer, make_head
-from tinyplaces.recognition.temporal import HMMFilter
+from tinyplaces.recognition.temporal import HMMFilter, check_lengths
 
-__all__ = ["cold_cells", "folder_cells", "run_protocol"]
+__all__ = ["cold_cells", "folder_cells", "run_protocol", "visit_vote"]
 
 _CONDITION_ORDER = {"cloudy": 0, "night": 1, "sunny": 2}
 
@@ -50,6 +52,29 @@ def _runs(values):
         return np.zeros(0, dtype=np.int64)
     cut = np.flatnonzero(values[1:] != values[:-1]) + 1
     return np.diff(np.r_[0, cut, values.size])
+
+
+def visit_vote(y, pred, lengths=None):
+    """Oracle reference for temporal integration: every *true* room visit (a run of equal
+    labels ``y`` inside one sequence) takes the majority of the single-frame decisions
+    ``pred`` over its frames (ties: the label sorted first).
+
+    It uses the true labels to cut the visits, so it is not a method but a yardstick: the
+    best accuracy of any scheme that gives each visit one room chosen from its frames'
+    decisions. A filter also sees the probabilities and could in principle do better, but
+    when most frames of a visit are wrong, temporal integration has little to work with.
+    """
+    y, pred = np.asarray(y), np.asarray(pred)
+    out = np.empty_like(pred)
+    t = 0
+    for n in (check_lengths(lengths, len(y)) if lengths is not None else [len(y)]):
+        ys = y[t:t + n]
+        cut = np.r_[0, np.flatnonzero(ys[1:] != ys[:-1]) + 1, n] + t
+        for a, b in zip(cut[:-1], cut[1:]):
+            vals, counts = np.unique(pred[a:b], return_counts=True)
+            out[a:b] = vals[counts.argmax()]
+        t += n
+    return out
 
 
 def cold_cells(index):
@@ -109,7 +134,8 @@ def folder_cells(n_train, n_eval, name="folder"):
              "tests": [("eval", "", np.arange(n_train, n_train + n_eval))]}]
 
 
-def _rates(y, proba, classes, svm_pred, pix_pred, hmm_proba, threshold, hmm_scaled=None):
+def _rates(y, proba, classes, svm_pred, pix_pred, hmm_proba, threshold, hmm_scaled=None,
+           vote_pred=None):
     pred = np.asarray(classes)[proba.argmax(axis=1)]
     thr_acc, accept = threshold_scores(y, proba, classes, threshold)
     out = {"n_frames": int(len(y)), "no_threshold": accuracy(y, pred),
@@ -120,6 +146,8 @@ def _rates(y, proba, classes, svm_pred, pix_pred, hmm_proba, threshold, hmm_scal
         out["temporal"] = accuracy(y, np.asarray(classes)[hmm_proba.argmax(axis=1)])
         out["temporal_threshold"], out["temporal_acceptance"] = threshold_scores(
             y, hmm_proba, classes, threshold)
+    if vote_pred is not None:
+        out["visit_vote_oracle"] = accuracy(y, vote_pred)
     if hmm_scaled is not None:
         out["temporal_scaled_likelihood"] = accuracy(
             y, np.asarray(classes)[hmm_scaled.argmax(axis=1)])
@@ -230,24 +258,26 @@ def run_protocol(tiny, labels, cells, *, sequence_ids=None, temporal=True,
         y = labels[te]
         proba = soft.predict_proba(F[te])
         svm_pred, pix_pred = svm.predict(F[te]), pix.predict(W[te])
-        hmm_proba = scaled_proba = None
+        hmm_proba = scaled_proba = vote = None
         if hmm is not None:
             lengths = np.concatenate([_runs(sequence_ids[rows]) if sequence_ids is not None
                                       else [len(rows)] for _, _, rows in cell["tests"]])
             hmm_proba = hmm.predict_proba(proba, lengths)
             scaled_proba = hmm_scaled.predict_proba(proba, lengths)
+            vote = visit_vote(y, classes[proba.argmax(axis=1)], lengths)
         entry = {"lab": cell["lab"], "train_condition": cell["train_condition"],
                  "train_sequence": cell["train_sequence"], "n_train_frames": int(len(tr)),
                  "test_sequences": [s for s, _, _ in cell["tests"]]}
         entry.update(_rates(y, proba, classes, svm_pred, pix_pred, hmm_proba, threshold,
-                            scaled_proba))
+                            scaled_proba, vote))
         entry["per_test_condition"] = {}
         for c in sorted(set(conds.tolist()), key=lambda c: (_CONDITION_ORDER.get(c, 9), c)):
             m = conds == c
             entry["per_test_condition"][c] = _rates(
                 y[m], proba[m], classes, svm_pred[m], pix_pred[m],
                 None if hmm_proba is None else hmm_proba[m], threshold,
-                None if scaled_proba is None else scaled_proba[m])
+                None if scaled_proba is None else scaled_proba[m],
+                None if vote is None else vote[m])
         pred = decide(proba, classes, threshold=None)
         cm_labels = sorted(set(classes.tolist()) | set(y.tolist()))
         entry["confusion"] = {"labels": cm_labels,
@@ -278,7 +308,7 @@ def summarize(table):
     """Means over cells and the gains the issue's targets are stated in."""
     keys = ("no_threshold", "svm", "threshold", "acceptance", "temporal",
             "temporal_threshold", "temporal_acceptance", "temporal_scaled_likelihood",
-            "pixels_softmax")
+            "visit_vote_oracle", "pixels_softmax")
     s = {}
     for k in keys:
         vals = [c.get(k) for c in table]
@@ -288,6 +318,7 @@ def summarize(table):
         return None if s[a] is None or s[b] is None else s[a] - s[b]
     s["threshold_gain"] = diff("threshold", "no_threshold")
     s["temporal_gain"] = diff("temporal", "no_threshold")
+    s["visit_vote_gain"] = diff("visit_vote_oracle", "no_threshold")
     s["svm_minus_softmax"] = diff("svm", "no_threshold")
     s["dbn_minus_pixels"] = diff("no_threshold", "pixels_softmax")
     return s

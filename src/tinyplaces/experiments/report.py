@@ -29,11 +29,12 @@ PAPER = {
 }
 
 METRICS = ("no_threshold", "svm", "threshold", "acceptance", "temporal",
-           "temporal_scaled_likelihood", "pixels_softmax")
+           "temporal_scaled_likelihood", "visit_vote_oracle", "pixels_softmax")
 METRIC_TITLES = {
     "no_threshold": "softmax", "svm": "SVM", "threshold": "softmax, thr 0.55",
     "acceptance": "accepted", "temporal": "HMM filter",
     "temporal_scaled_likelihood": "HMM (scaled likelihood)",
+    "visit_vote_oracle": "visit-vote oracle",
     "pixels_softmax": "pixels softmax",
 }
 
@@ -119,7 +120,7 @@ def render_markdown(results):
                  + " |")
     lines.append(f"| paper | | {_range('no_threshold')} | ≈ softmax | {_range('threshold')} "
                  f"| {_range('acceptance')} | (not in paper) | (not in paper) | "
-                 "(not in paper) |")
+                 "(not in paper) | (not in paper) |")
     lines += [
         "",
         "## What the numbers say",
@@ -128,6 +129,10 @@ def render_markdown(results):
         f"accepting >= 70 %': {_verdict(s['threshold_gain'], 0.10, s['acceptance'], 0.70)}.",
         f"- Target 'HMM filter raises accuracy over single frames by >= 10 points': "
         f"{_verdict(s['temporal_gain'], 0.10)}.",
+        f"- Visit-vote oracle (each true room visit takes the majority of its single-frame "
+        f"decisions; it uses the true labels, a yardstick, not a method): "
+        f"{_signed(s.get('visit_vote_gain'))} points over single frames — the most that "
+        "smoothing the decisions within visits could give.",
         f"- The paper found SVM and softmax within a point: here "
         f"{_signed(s['svm_minus_softmax'])} points.",
         f"- The same filter fed scaled likelihoods (posterior / prior): "
