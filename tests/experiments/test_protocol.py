@@ -127,7 +127,7 @@ def test_visit_vote_against_enumeration():
     for n in lengths:
         ys = y[t:t + n]
         cut = np.r_[0, np.flatnonzero(ys[1:] != ys[:-1]) + 1, n] + t
-        for a, b in zip(cut[:-1], cut[1:]):
+        for a, b in zip(cut[:-1], cut[1:], strict=True):
             assert len(set(vote[a:b])) == 1  # one room per visit
             assert np.sum(pred[a:b] == vote[a]) == max(np.sum(pred[a:b] == r) for r in rooms)
         t += n

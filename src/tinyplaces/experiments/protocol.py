@@ -70,7 +70,7 @@ def visit_vote(y, pred, lengths=None):
     for n in (check_lengths(lengths, len(y)) if lengths is not None else [len(y)]):
         ys = y[t:t + n]
         cut = np.r_[0, np.flatnonzero(ys[1:] != ys[:-1]) + 1, n] + t
-        for a, b in zip(cut[:-1], cut[1:]):
+        for a, b in zip(cut[:-1], cut[1:], strict=True):
             vals, counts = np.unique(pred[a:b], return_counts=True)
             out[a:b] = vals[counts.argmax()]
         t += n

@@ -139,8 +139,7 @@ def render_markdown(results):
         f"{_signed(_diff(s, 'temporal_scaled_likelihood', 'no_threshold'))} points.",
         f"- DBN features vs whitened pixels (same softmax): "
         f"{_signed(s['dbn_minus_pixels'])} points — the DBN "
-        f"{'beats' if (s['dbn_minus_pixels'] or 0) > 0 else 'does not beat'} the pixel "
-        "baseline here.",
+        f"{_compare(s['dbn_minus_pixels'])} the pixel baseline here.",
         "",
         "## Figures",
         "",
@@ -171,6 +170,13 @@ def _verdict(gain, need, accept=None, need_accept=None):
     ok = gain >= need and (accept is None or accept >= need_accept)
     more = "" if accept is None else f", accepting {_pct(accept)} %"
     return f"{'met' if ok else 'NOT met'} ({_signed(gain)} points{more})"
+
+
+def _compare(diff):
+    """'beats' / 'is level with' (within a point) / 'does not beat'."""
+    if diff is None or (isinstance(diff, float) and math.isnan(diff)):
+        return "cannot be compared with"
+    return "is level with" if abs(diff) < 0.01 else "beats" if diff > 0 else "does not beat"
 
 
 def _signed(v):
