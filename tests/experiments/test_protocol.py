@@ -157,6 +157,19 @@ def test_curve_consistent_with_threshold_scores(protocol_run):
     assert threshold_scores(["a"], [[1.0, 0.0]], ["a", "b"]) == (1.0, 1.0)
 
 
+def test_report_reads_the_curve_at_the_papers_acceptance_rates():
+    from tinyplaces.experiments.report import _coverage_lines
+
+    # 4 frames, confidences 0.9 > 0.8 > 0.5 > 0.3, the third one wrong
+    curve = {"coverage": [0.25, 0.5, 0.75, 1.0], "accuracy": [1.0, 1.0, 2 / 3, 0.75],
+             "thresholds": [0.9, 0.8, 0.5, 0.3]}
+    (line,) = _coverage_lines(curve)
+    assert "66.7 % on 75 % of the frames (threshold 0.50)" in line
+    assert "75.0 % on 100 % of the frames (threshold 0.30)" in line  # 80 %: next point
+    assert line.endswith("all frames: 75.0 %.")
+    assert _coverage_lines(None) == [] and _coverage_lines({"coverage": []}) == []
+
+
 def test_report_files_are_written(protocol_run, tmp_path):
     idx, tiny, _, results, artifacts, _ = protocol_run
     results = dict(results, data={"kind": "synthetic", "real": False, "path": "",

@@ -133,6 +133,7 @@ def render_markdown(results):
         f"decisions; it uses the true labels, a yardstick, not a method): "
         f"{_signed(s.get('visit_vote_gain'))} points over single frames — the most that "
         "smoothing the decisions within visits could give.",
+        *_coverage_lines(results.get("coverage")),
         f"- The paper found SVM and softmax within a point: here "
         f"{_signed(s['svm_minus_softmax'])} points.",
         f"- The same filter fed scaled likelihoods (posterior / prior): "
@@ -170,6 +171,21 @@ def _verdict(gain, need, accept=None, need_accept=None):
     ok = gain >= need and (accept is None or accept >= need_accept)
     more = "" if accept is None else f", accepting {_pct(accept)} %"
     return f"{'met' if ok else 'NOT met'} ({_signed(gain)} points{more})"
+
+
+def _coverage_lines(curve, keep=(0.75, 0.80)):
+    """What the pooled accuracy-coverage curve gives at the paper's acceptance rates."""
+    if not curve or not curve.get("coverage"):
+        return []
+    cov, acc, thr = (np.asarray(curve[k], float) for k in ("coverage", "accuracy",
+                                                           "thresholds"))
+    parts = []
+    for q in keep:
+        i = min(int(np.searchsorted(cov, q)), len(cov) - 1)
+        parts.append(f"{100 * acc[i]:.1f} % on {100 * cov[i]:.0f} % of the frames "
+                     f"(threshold {thr[i]:.2f})")
+    return [f"- At the paper's acceptance rates, the pooled accuracy-coverage curve gives "
+            f"{'; '.join(parts)}; all frames: {100 * acc[-1]:.1f} %."]
 
 
 def _compare(diff):
