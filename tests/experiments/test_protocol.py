@@ -1,6 +1,7 @@
 """The Table 1 protocol on a synthetic COLD-like world (arrays), and its report files."""
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -115,8 +116,8 @@ def test_threshold_and_filter_help_on_this_world(protocol_run):
 
 
 def test_visit_vote_against_enumeration():
-    """Oracle: per true visit, the majority decision is the constant label of best
-    accuracy; checked by trying every label on every visit (brute force)."""
+    """Per true visit, the vote is the room that agrees with the most single-frame
+    decisions; checked by counting the agreement of every room on every visit."""
     rng = np.random.default_rng(3)
     rooms = np.array(["CR", "KT", "PA", "TL"])
     y = np.repeat(rng.choice(rooms, 12), rng.integers(1, 9, 12))
@@ -135,6 +136,48 @@ def test_visit_vote_against_enumeration():
     assert visit_vote(["CR"] * 4, ["CR", "CR", "KT", "KT"], [2, 2]).tolist() == \
         ["CR", "CR", "KT", "KT"]
     assert visit_vote(["CR"] * 4, ["CR", "CR", "KT", "KT"]).tolist() == ["CR"] * 4
+
+
+def test_visit_vote_ties_inputs_and_no_bound():
+    # ties go to the label sorted first
+    assert visit_vote(["A"] * 4, ["KT", "CR", "KT", "CR"]).tolist() == ["CR"] * 4
+    # not an upper bound: a wrong majority scores 0 where single frames had 40 %
+    assert visit_vote(["A"] * 5, ["A", "A", "B", "B", "B"]).tolist() == ["B"] * 5
+    assert visit_vote([], []).shape == (0,)
+    with pytest.raises(ValueError, match="same 1-D shape"):
+        visit_vote(["A"] * 4, ["A"] * 3)
+    with pytest.raises(ValueError, match="sum to"):
+        visit_vote(["A"] * 4, ["A"] * 4, [2, 1])
+
+
+def test_folder_mode_has_no_temporal_rows(tmp_path):
+    rng = np.random.default_rng(0)
+    n_tr, n_ev = 60, 30
+    y = np.array(["CR", "KT", "PA"] * ((n_tr + n_ev) // 3))
+    tiny = rng.random((n_tr + n_ev, 24, 32), dtype=np.float32)
+    for k, room in enumerate(["CR", "KT", "PA"]):
+        tiny[y == room, :, 10 * k:10 * k + 10] += 0.5
+    tiny = np.clip(tiny, 0, 1)
+    results, artifacts = run_protocol(tiny, y, folder_cells(n_tr, n_ev), temporal=False,
+                                      hidden_layer_sizes=(16, 8), n_iter=2, random_state=0)
+    (cell,) = results["table1"]
+    assert "visit_vote_oracle" not in cell and cell["temporal"] is None
+    s = results["summary"]
+    assert s["visit_vote_gain"] is None and s["temporal_gain"] is None
+    results.update(data={"kind": "folder", "real": True, "n_frames": n_tr + n_ev},
+                   config={"quick": True}, seeds={"random_state": 0},
+                   versions={"tinyplaces": "test"})
+    artifacts["samples"] = None
+    text = Path(render_report(results, artifacts, tmp_path)["report"]).read_text()
+    assert "Visit majority vote" not in text and "not measured" in text
+
+
+def test_report_compares_within_a_point_as_level():
+    from tinyplaces.experiments.report import _compare
+
+    assert _compare(0.002) == _compare(-0.009) == "is level with"
+    assert _compare(0.015) == "beats" and _compare(-0.02) == "does not beat"
+    assert _compare(None) == "cannot be compared with"
 
 
 def test_visit_vote_oracle_is_reported(protocol_run):

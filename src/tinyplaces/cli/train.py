@@ -23,8 +23,8 @@ def train(
     hidden: Annotated[str, typer.Option("--hidden", help="DBN layer sizes.")] = "256,128",
     n_iter: Annotated[int, typer.Option("--n-iter", help="DBN epochs per layer.")] = 100,
     c: Annotated[float | None, typer.Option(
-        "--C", help="Inverse L2 penalty of the classifier [default: 0.01 softmax, 0.001 "
-                    "svm].")] = None,
+        "--C", help="Inverse L2 penalty of the classifier (default: 0.01 for softmax, "
+                    "0.001 for svm).")] = None,
     max_frames: Annotated[int | None, typer.Option(
         "--max-frames", help="Use at most this many frames (evenly spaced).")] = None,
     backend: Annotated[str, typer.Option("--backend", help="numpy or torch.")] = "numpy",

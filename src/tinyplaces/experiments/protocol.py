@@ -11,9 +11,10 @@
    ``acceptance``), the forward HMM filter over each test sequence (``temporal``, plus
    ``temporal_threshold`` / ``temporal_acceptance``; ``temporal_scaled_likelihood`` is the
    same filter fed scaled likelihoods instead of posteriors, an ablation), the
-   visit-vote oracle (``visit_vote_oracle``: each true room visit takes the majority of
-   its single-frame decisions, a yardstick for what temporal integration can give, see
-   :func:`visit_vote`), and the same softmax on the whitened pixels without the DBN
+   visit majority vote (``visit_vote_oracle``: each true room visit takes the majority
+   of its single-frame decisions; it knows the true visits, so it is a reference, not a
+   method nor an upper bound, see :func:`visit_vote`), and the same softmax on the
+   whitened pixels without the DBN
    (``pixels_softmax``). Rates are pooled over frames.
 4. The accuracy-coverage curve pools every cell's test frames.
 
@@ -55,19 +56,34 @@ def _runs(values):
 
 
 def visit_vote(y, pred, lengths=None):
-    """Oracle reference for temporal integration: every *true* room visit (a run of equal
-    labels ``y`` inside one sequence) takes the majority of the single-frame decisions
-    ``pred`` over its frames (ties: the label sorted first).
+    """Majority-vote reference for temporal integration: every *true* room visit (a run of
+    equal labels ``y`` inside one sequence) takes the most frequent of the single-frame
+    decisions ``pred`` over its frames (ties: the label sorted first).
 
-    It uses the true labels to cut the visits, so it is not a method but a yardstick: the
-    best accuracy of any scheme that gives each visit one room chosen from its frames'
-    decisions. A filter also sees the probabilities and could in principle do better, but
-    when most frames of a visit are wrong, temporal integration has little to work with.
+    It cuts the visits with the true labels, so it is a reference, not a method: what
+    voting inside perfectly known visits gives. It is not an upper bound: a visit whose
+    majority is wrong scores 0 % even when some of its frames were right, so on some
+    cells single frames or the HMM filter beat it.
+
+    Parameters
+    ----------
+    y, pred : array-like of shape (n_frames,)
+        True rooms (in time order within each sequence) and single-frame decisions.
+    lengths : array-like of int, default=None
+        Sequence lengths (hmmlearn's ``lengths``); visits never cross a sequence boundary.
+        None: one sequence.
+
+    Returns
+    -------
+    ndarray of shape (n_frames,)
     """
     y, pred = np.asarray(y), np.asarray(pred)
-    out = np.empty_like(pred)
+    if y.ndim != 1 or pred.shape != y.shape:
+        raise ValueError(f"visit_vote needs y and pred of the same 1-D shape; got "
+                         f"{y.shape} and {pred.shape}.")
+    out = pred.copy()
     t = 0
-    for n in (check_lengths(lengths, len(y)) if lengths is not None else [len(y)]):
+    for n in check_lengths(lengths, len(y)) if len(y) else []:
         ys = y[t:t + n]
         cut = np.r_[0, np.flatnonzero(ys[1:] != ys[:-1]) + 1, n] + t
         for a, b in zip(cut[:-1], cut[1:], strict=True):

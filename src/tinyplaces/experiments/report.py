@@ -34,7 +34,7 @@ METRIC_TITLES = {
     "no_threshold": "softmax", "svm": "SVM", "threshold": "softmax, thr 0.55",
     "acceptance": "accepted", "temporal": "HMM filter",
     "temporal_scaled_likelihood": "HMM (scaled likelihood)",
-    "visit_vote_oracle": "visit-vote oracle",
+    "visit_vote_oracle": "visit majority vote (reference)",
     "pixels_softmax": "pixels softmax",
 }
 
@@ -129,10 +129,7 @@ def render_markdown(results):
         f"accepting >= 70 %': {_verdict(s['threshold_gain'], 0.10, s['acceptance'], 0.70)}.",
         f"- Target 'HMM filter raises accuracy over single frames by >= 10 points': "
         f"{_verdict(s['temporal_gain'], 0.10)}.",
-        f"- Visit-vote oracle (each true room visit takes the majority of its single-frame "
-        f"decisions; it uses the true labels, a yardstick, not a method): "
-        f"{_signed(s.get('visit_vote_gain'))} points over single frames — the most that "
-        "smoothing the decisions within visits could give.",
+        *_visit_vote_lines(s),
         *_coverage_lines(results.get("coverage")),
         f"- The paper found SVM and softmax within a point: here "
         f"{_signed(s['svm_minus_softmax'])} points.",
@@ -171,6 +168,17 @@ def _verdict(gain, need, accept=None, need_accept=None):
     ok = gain >= need and (accept is None or accept >= need_accept)
     more = "" if accept is None else f", accepting {_pct(accept)} %"
     return f"{'met' if ok else 'NOT met'} ({_signed(gain)} points{more})"
+
+
+def _visit_vote_lines(summary):
+    gain = summary.get("visit_vote_gain")
+    if gain is None:
+        return []  # no time order (image folders): no visits
+    return [f"- Visit majority vote (each true room visit takes the majority of its "
+            f"single-frame decisions; it knows the true visits, so it is a reference, not "
+            f"a method nor an upper bound): {_signed(gain)} points over single frames, "
+            f"against {_signed(summary.get('temporal_gain'))} for the HMM filter, which "
+            "must find the visits itself, online."]
 
 
 def _coverage_lines(curve, keep=(0.75, 0.80)):

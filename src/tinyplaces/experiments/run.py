@@ -256,12 +256,16 @@ def reproduce(*, cold=None, folder=None, out="report", quick=False, random_state
     def inner(msg, frac):
         tell(msg, 0.05 + 0.9 * frac)
 
+    # every setting of the run, passed to the protocol and recorded as such in the results
+    settings = {"threshold": 0.55, "batch_size": 100, "C": 0.01, "svm_C": 0.001,
+                "whitening_params": {"epsilon": 0.01, "unit_variance": False},
+                "smoothing": 1.0}
     t0 = time.perf_counter()
     results, artifacts = run_protocol(
         tiny, labels, cells, sequence_ids=np.asarray(index["sequence_id"]),
         temporal=temporal, n_iter=mode["n_iter"], max_dbn_frames=mode["max_dbn_frames"],
         hidden_layer_sizes=mode["hidden_layer_sizes"],
-        backend=backend, random_state=random_state, progress=inner)
+        backend=backend, random_state=random_state, progress=inner, **settings)
     timings["protocol_s"] = time.perf_counter() - t0
     results["timings"] = {**timings, **results["timings"]}
     results = {
@@ -271,12 +275,15 @@ def reproduce(*, cold=None, folder=None, out="report", quick=False, random_state
                  "labs": sorted(set(np.asarray(index["lab"]).tolist())),
                  "conditions": sorted(set(np.asarray(index["condition"]).tolist())),
                  "rooms": sorted(set(labels.tolist()))},
-        "config": {"quick": bool(quick), "threshold": 0.55, "n_iter": mode["n_iter"],
-                   "max_dbn_frames": mode["max_dbn_frames"],
+        "config": {"quick": bool(quick), "threshold": settings["threshold"],
+                   "n_iter": mode["n_iter"], "max_dbn_frames": mode["max_dbn_frames"],
                    "hidden_layer_sizes": list(mode["hidden_layer_sizes"]),
-                   "batch_size": 100, "backend": backend, "head_C": 0.01, "svm_C": 0.001,
-                   "whitening_epsilon": 0.01, "whitening_unit_variance": False,
-                   "hmm_smoothing": 1.0, "label": "category", "temporal": temporal},
+                   "batch_size": settings["batch_size"], "backend": backend,
+                   "head_C": settings["C"], "svm_C": settings["svm_C"],
+                   "whitening_epsilon": settings["whitening_params"]["epsilon"],
+                   "whitening_unit_variance": settings["whitening_params"]["unit_variance"],
+                   "hmm_smoothing": settings["smoothing"], "label": "category",
+                   "temporal": temporal},
         "seeds": {"random_state": int(random_state)},
         "versions": _versions(),
         **results,
