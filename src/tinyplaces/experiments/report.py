@@ -311,6 +311,10 @@ def plot_coverage(curve, path, threshold=0.55):
         i = int(np.searchsorted(-thr, -threshold, side="right")) - 1
         if 0 <= i < len(thr):
             ax.plot(100 * cov[i], 100 * acc[i], "ro", label=f"threshold {threshold}")
+    (a0, a1), (y0, y1) = PAPER["acceptance"], PAPER["threshold"]
+    ax.add_patch(_patches().Rectangle((100 * a0, 100 * y0), 100 * (a1 - a0),
+                                      100 * (y1 - y0), facecolor="0.6", alpha=0.35,
+                                      edgecolor="0.3", label="paper, threshold 0.55 (COLD)"))
     ax.set_xlabel("frames accepted (%)")
     ax.set_ylabel("accuracy on accepted (%)")
     ax.set_xlim(0, 100)
@@ -319,6 +323,12 @@ def plot_coverage(curve, path, threshold=0.55):
     fig.tight_layout()
     fig.savefig(path, dpi=80)
     plt.close(fig)
+
+
+def _patches():
+    import matplotlib.patches
+
+    return matplotlib.patches
 
 
 def plot_confusions(cells, path):
