@@ -107,3 +107,49 @@ def test_a_model_file_of_another_estimator_is_a_clear_error(tmp_path):
         check_sources(out=report)
     with pytest.raises(FileNotFoundError, match="does not exist"):
         save(GaussianBernoulliRBM(), tmp_path / "missing" / "m.safetensors")
+
+
+def test_predict_needs_no_labels(model, tiny_world, tmp_path):  # noqa: F811
+    """Every image of a COLD run is predicted, listed in places.lst or not, and a COLD
+    tar outside any lab folder or a plain tar of images is read as it is."""
+    import shutil
+    import tarfile
+    import warnings
+
+    seq = tmp_path / "seq1_cloudy1"
+    shutil.copytree(tiny_world / "saarbruecken" / "seq1_cloudy1", seq)
+    lst = seq / "localization" / "places.lst"
+    lines = lst.read_text().splitlines()
+    lst.write_text("\n".join(lines[1:]) + "\n")  # one frame no longer listed
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no 'skipped' warning either
+        out = runner.invoke(app, ["predict", str(model), str(seq), "--format", "jsonl"])
+    assert out.exit_code == 0, out.output
+    by_folder = [json.loads(x) for x in out.output.splitlines()]
+    assert len(by_folder) == len(list((seq / "std_cam").glob("*.jpeg"))) == 40
+    assert not any(row["decision"] == "skipped" for row in by_folder)
+
+    cold_tar = tmp_path / "seq1_cloudy1.tar"
+    with tarfile.open(cold_tar, "w") as tf:
+        tf.add(seq, arcname="seq1_cloudy1")
+    out = runner.invoke(app, ["predict", str(model), str(cold_tar), "--format", "jsonl",
+                              "--temporal"])
+    assert out.exit_code == 0, out.output
+    by_tar = [json.loads(x) for x in out.output.splitlines()]
+    assert [r["frame"].split("::")[1].rsplit("/", 1)[1] for r in by_tar] == \
+        [r["frame"].rsplit("/", 1)[1] for r in by_folder]  # same frames, same time order
+    out = runner.invoke(app, ["predict", str(model), str(seq), "--format", "jsonl",
+                              "--temporal"])
+    np.testing.assert_allclose([list(r["probabilities"].values()) for r in by_tar],
+                               [list(json.loads(x)["probabilities"].values())
+                                for x in out.output.splitlines()], atol=1e-5)
+
+    plain = tmp_path / "plain.tar"
+    with tarfile.open(plain, "w") as tf:
+        for i, f in enumerate(frames(tiny_world)[:4]):
+            tf.add(f, arcname=f"{'ab'[i % 2]}/{f.name}")
+    from tinyplaces.experiments.run import load_inputs
+
+    assert load_inputs([str(plain)]).lengths().tolist() == [2, 2]  # one run a folder
+    out = runner.invoke(app, ["predict", str(model), str(plain)])
+    assert out.exit_code == 0 and len(out.output.splitlines()) == 5, out.output

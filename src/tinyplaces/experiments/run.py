@@ -15,6 +15,7 @@ import hashlib
 import io
 import os
 import platform
+import tarfile
 import time
 from pathlib import Path
 
@@ -390,38 +391,70 @@ def evaluate_model(model_path, data, *, threshold=None, cache=None):
     return out
 
 
+def _time_key(name):
+    """Sort key of a frame name: COLD/IDOL timestamp when the name has one, then the name."""
+    from tinyplaces.datasets._names import parse_frame_name
+
+    parsed = parse_frame_name(name)
+    return (0, parsed["timestamp"], name) if parsed is not None else (1, 0.0, name)
+
+
+def _sequences_of(names):
+    """Group frame names (file paths or tar members) by their folder, each group in time
+    order: a COLD ``std_cam/`` folder is one run. Returns [(folder, [names...]), ...]."""
+    groups = {}
+    for name in names:
+        groups.setdefault(name.rsplit("/", 1)[0] if "/" in name else "", []).append(name)
+    return [(folder, sorted(group, key=_time_key)) for folder, group in sorted(groups.items())]
+
+
 def load_inputs(inputs):
     """A FrameIndex over image files, image folders, COLD sequences (folders or tars).
 
-    Folders that are not COLD trees contribute every image file under them (sorted).
-    For the temporal filter each folder, COLD sequence or tar is its own sequence, and a
-    run of image files given one by one is one sequence in the order given.
+    Labels are not needed to predict, so every image is a frame: nothing listed in, or
+    missing from, a ``places.lst`` is dropped. Each folder that holds images (a COLD
+    ``std_cam/`` folder, say) and each folder inside a tar is one sequence for the
+    temporal filter, its frames in time order (the COLD/IDOL timestamp in the name, else
+    the name); a run of image files given one by one is one sequence in the order given.
     """
-    from tinyplaces.datasets import FrameIndex, concat_indexes, load_cold
+    from tinyplaces.datasets import FrameIndex, concat_indexes
+    from tinyplaces.datasets._sources import scan_tar
     from tinyplaces.datasets.folders import IMAGE_EXTENSIONS
 
+    def is_image(name):
+        return Path(name).suffix.lower() in IMAGE_EXTENSIONS
+
+    kinds = ", ".join(IMAGE_EXTENSIONS)
     parts = []
     run = 0          # consecutive image files given one by one: one sequence, in order
     for raw in inputs:
         p = Path(raw).expanduser()
         if not p.exists():
             raise FileNotFoundError(f"No input at {p}: the path does not exist.")
-        if p.is_file() and p.suffix.lower() in IMAGE_EXTENSIONS:
+        if p.is_file() and is_image(p.name):
             parts.append(FrameIndex({"source": [str(p)],
                                      "sequence_id": [f"<image files {run}>"]}))
             continue
         run += 1
-        try:
-            parts.append(load_cold(p))
+        if p.is_dir():
+            files = [f.as_posix() for f in p.rglob("*") if f.is_file() and is_image(f.name)]
+            if not files:
+                raise ValueError(f"{p} holds no image files ({kinds}).")
+            for folder, group in _sequences_of(files):
+                parts.append(FrameIndex({"source": group,
+                                         "sequence_id": [folder] * len(group)}))
             continue
-        except (ValueError, FileNotFoundError):
-            if p.is_file():
-                raise ValueError(f"{p} is neither an image file ({', '.join(IMAGE_EXTENSIONS)})"
-                                 f" nor a COLD sequence tar.") from None
-        files = sorted(str(f) for f in p.rglob("*") if f.suffix.lower() in IMAGE_EXTENSIONS)
-        if not files:
-            raise ValueError(f"{p} holds no image files ({', '.join(IMAGE_EXTENSIONS)}).")
-        parts.append(FrameIndex({"source": files, "sequence_id": [str(p)] * len(files)}))
+        if not tarfile.is_tarfile(p):
+            raise ValueError(f"{p} is neither an image file ({kinds}), a folder, nor a tar "
+                             f"of images.")
+        tar = scan_tar(p)  # raises ValueError naming the file when it cannot be read
+        members = [m for m in tar.members if is_image(m)]
+        members += [m for m in sorted(tar.truncated) if is_image(m)]  # skipped, recorded
+        if not members:
+            raise ValueError(f"{p} holds no image files ({kinds}).")
+        for folder, group in _sequences_of(members):
+            parts.append(FrameIndex({"source": [str(p)] * len(group), "member": group,
+                                     "sequence_id": [f"{p}::{folder}"] * len(group)}))
     return concat_indexes(parts)
 
 
