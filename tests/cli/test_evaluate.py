@@ -2,6 +2,7 @@
 
 import json
 
+import pytest
 from test_train import model, monkeypatch_session, tiny_world  # noqa: F401 (fixtures)
 from typer.testing import CliRunner
 
@@ -15,8 +16,8 @@ def test_evaluate_prints_the_measures(model, tiny_world):  # noqa: F811
     assert result.exit_code == 0, result.output
     out = json.loads(result.output)
     for key in ("no_threshold", "threshold", "acceptance", "temporal"):
-        assert 0.0 <= out[key] <= 1.0 or out[key] != out[key]  # NaN if nothing accepted
-    assert out["n_frames"] == 80
+        assert 0.0 <= out[key] <= 1.0
+    assert out["n_frames"] == 80 and out["rooms_unknown_to_model"] == []
     text = runner.invoke(app, ["evaluate", str(model), str(tiny_world)]).output
     assert "no_threshold:" in text and "%" in text
 
@@ -28,3 +29,104 @@ def test_evaluate_errors(tmp_path, tiny_world):  # noqa: F811
     bad.write_bytes(b"not a model")
     result = runner.invoke(app, ["evaluate", str(bad), str(tiny_world)])
     assert result.exit_code == 1 and result.output.startswith("error:")
+
+
+def test_evaluate_json_is_strict_when_nothing_is_accepted(model, tiny_world):  # noqa: F811
+    result = runner.invoke(app, ["evaluate", str(model), str(tiny_world), "--json",
+                                 "--threshold", "1.0"])
+    assert result.exit_code == 0, result.output
+    out = json.loads(result.output, parse_constant=lambda c: pytest.fail(f"{c} in JSON"))
+    assert out["acceptance"] == 0.0 and out["threshold"] is None
+    text = runner.invoke(app, ["evaluate", str(model), str(tiny_world), "--threshold",
+                               "1.0"]).output
+    assert "threshold: not measured (no frame accepted)" in text and "nan" not in text
+
+
+def test_evaluate_selects_runs(model, tiny_world):  # noqa: F811
+    both = json.loads(runner.invoke(app, ["evaluate", str(model), str(tiny_world),
+                                          "--json"]).output)
+    night = runner.invoke(app, ["evaluate", str(model), str(tiny_world), "--json",
+                                "--condition", "night"])
+    assert night.exit_code == 0, night.output
+    night = json.loads(night.output)
+    assert night["n_frames"] == 40 and both["n_frames"] == 80
+
+
+def test_evaluate_rooms_the_model_does_not_know(model, tmp_path):  # noqa: F811
+    from PIL import Image
+
+    for room in ("bathroom", "CR"):
+        (tmp_path / "rooms" / room).mkdir(parents=True)
+        for i in range(3):
+            Image.new("L", (64, 48), 30 * i + 10).save(tmp_path / "rooms" / room / f"{i}.png")
+    result = runner.invoke(app, ["evaluate", str(model), str(tmp_path / "rooms"), "--json"])
+    assert result.exit_code == 0, result.output
+    assert "warning: 3 of 6 frames are of rooms the model does not know (bathroom)" in \
+        result.output
+    out = json.loads(result.output.splitlines()[-1])
+    assert out["rooms_unknown_to_model"] == ["bathroom"]
+    (tmp_path / "rooms" / "CR").rename(tmp_path / "rooms" / "kitchen")
+    result = runner.invoke(app, ["evaluate", str(model), str(tmp_path / "rooms")])
+    assert result.exit_code == 1 and "shares no room with the model" in result.output
+
+
+def test_svm_models_in_evaluate_and_predict(tiny_world, tmp_path):  # noqa: F811
+    from test_train import FAST
+
+    svm = tmp_path / "svm.tp"
+    assert runner.invoke(app, ["train", str(tiny_world), "-o", str(svm), "--head", "svm",
+                               *FAST]).exit_code == 0
+    result = runner.invoke(app, ["evaluate", str(svm), str(tiny_world), "--threshold", "0.9"])
+    assert result.exit_code == 1 and "--threshold does not apply" in result.output
+    result = runner.invoke(app, ["predict", str(svm), str(tiny_world), "--format", "jsonl"])
+    assert result.exit_code == 0, result.output
+    rows = [json.loads(x) for x in result.output.splitlines()]
+    assert len(rows) == 80 and all(r["accepted"] for r in rows)
+    assert all(v is None for r in rows for v in r["probabilities"].values())
+    result = runner.invoke(app, ["predict", str(svm), str(tiny_world), "--temporal"])
+    assert result.exit_code == 1 and "need a softmax model" in result.output
+
+
+def test_train_and_evaluate_on_a_manifest(tiny_world, tmp_path):  # noqa: F811
+    from test_train import FAST
+
+    lines = ["path,label,sequence"]
+    for seq in ("seq1_cloudy1", "seq1_night1"):
+        lst = tiny_world / "saarbruecken" / seq / "localization" / "places.lst"
+        for row in lst.read_text().split("\n"):
+            if row:
+                name, label = row.split()
+                path = tiny_world / "saarbruecken" / seq / "std_cam" / name
+                lines.append(f"{path},{label},{seq}")
+    manifest = tmp_path / "frames.csv"
+    manifest.write_text("\n".join(lines) + "\n")
+    model_path = tmp_path / "m.tp"
+    result = runner.invoke(app, ["train", str(manifest), "-o", str(model_path), *FAST])
+    assert result.exit_code == 0, result.output
+    out = runner.invoke(app, ["evaluate", str(model_path), str(manifest), "--json"])
+    assert out.exit_code == 0, out.output
+    out = json.loads(out.output)
+    assert out["n_frames"] == 80 and "temporal" in out  # the sequence column: time order
+    result = runner.invoke(app, ["train", str(manifest), "-o", str(model_path),
+                                 "--condition", "night"])
+    assert result.exit_code == 1 and "is a manifest" in result.output
+    (tmp_path / "notes.txt").write_text("x")
+    result = runner.invoke(app, ["train", str(tmp_path / "notes.txt"), "-o", str(model_path)])
+    assert result.exit_code == 1 and "is not a data set" in result.output
+
+
+def test_train_checks_the_output_folder_first(tiny_world, tmp_path):  # noqa: F811
+    from tinyplaces.experiments import run
+
+    def no_training(*a, **k):
+        raise AssertionError("the data were loaded before the output folder was checked")
+
+    mp = pytest.MonkeyPatch()
+    mp.setattr(run, "load_data", no_training)
+    try:
+        result = runner.invoke(app, ["train", str(tiny_world), "-o",
+                                     str(tmp_path / "missing" / "m.tp")])
+    finally:
+        mp.undo()
+    assert result.exit_code == 1
+    assert "Cannot save the model" in result.output and "does not exist" in result.output

@@ -160,3 +160,23 @@ def test_errors_name_the_problem():
         PlaceRecognizer(**SMALL).fit(X, y[:-1])
     with pytest.raises(ValueError, match="head"):
         PlaceRecognizer(head="tree").fit(X, y)
+
+
+def test_a_frame_index_brings_its_runs_to_the_filter(tmp_path):
+    """With a FrameIndex and no lengths, the filter restarts at each run (sequence_id)
+    and no transition is counted across two runs."""
+    X, y = rooms_data(10)          # CR x10, KT x10, PA x10
+    files = []
+    for i, img in enumerate(X):
+        f = tmp_path / f"{i:02d}.png"
+        Image.fromarray((img * 255).astype(np.uint8)).save(f)
+        files.append(str(f))
+    runs = ["run1"] * 15 + ["run2"] * 15
+    frames = FrameIndex({"source": files, "sequence_id": runs, "label": y.tolist()})
+    rec = PlaceRecognizer(**SMALL).fit(frames, y)
+    by_hand = PlaceRecognizer(**SMALL).fit(X, y, lengths=[15, 15])
+    np.testing.assert_allclose(rec.hmm_.transmat_, by_hand.hmm_.transmat_)
+    P = rec.predict_proba(frames)
+    np.testing.assert_allclose(rec.predict_sequence_proba(frames),
+                               rec.hmm_.predict_proba(P, [15, 15]))
+    assert not np.allclose(rec.predict_sequence_proba(frames), rec.hmm_.predict_proba(P))

@@ -7,6 +7,7 @@ and exit status 1, never a traceback.
 
 import functools
 import sys
+import warnings
 
 import typer
 
@@ -28,6 +29,11 @@ def fail(message: str, code: int = 1):
     raise typer.Exit(code)
 
 
+def _warn_one_line(message, category, filename, lineno, file=None, line=None):
+    """Warnings on the command line: ``warning: message``, one line, no source path."""
+    typer.echo(f"warning: {message}", err=True)
+
+
 def command(*args, **kwargs):
     """Register a command on :data:`app`, translating user errors into one line."""
 
@@ -37,7 +43,9 @@ def command(*args, **kwargs):
             from sklearn.exceptions import NotFittedError
 
             try:
-                return func(*a, **kw)
+                with warnings.catch_warnings():   # restores showwarning afterwards
+                    warnings.showwarning = _warn_one_line
+                    return func(*a, **kw)
             except typer.Exit:
                 raise
             except (*USER_ERRORS, NotFittedError) as exc:

@@ -17,6 +17,7 @@ import os
 import platform
 import tarfile
 import time
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -64,6 +65,17 @@ def load_data(path, *, labs=None, parts=None, sequences=None, conditions=None):
     path = Path(path).expanduser()
     if not path.exists():
         raise FileNotFoundError(f"No data at {path}: the path does not exist.")
+    if path.is_file() and path.suffix.lower() == ".csv":
+        from tinyplaces.datasets import load_manifest
+
+        if any(v is not None for v in (labs, parts, sequences, conditions)):
+            raise ValueError(f"{path} is a manifest: --lab, --part, --sequence and "
+                             "--condition select COLD runs; list the frames you want in "
+                             "the manifest instead.")
+        return load_manifest(path), "manifest"
+    if path.is_file() and not tarfile.is_tarfile(path):
+        raise ValueError(f"{path} is not a data set: expected a COLD tree or tar, an image "
+                         "folder with one sub-folder per room, or a CSV manifest.")
     try:
         return load_cold(path, labs=labs, parts=parts, sequences=sequences,
                          conditions=conditions), "cold"
@@ -88,6 +100,15 @@ def tiny_images(index, cache=None):
     where = os.path.commonpath(index["source"].tolist()) if len(index) else ""
     key = hashlib.sha256(f"{fingerprint(index)}\0{where}".encode()).hexdigest()[:24]
     store = tinyfy(index, cache / "stores" / key)  # tinyfy reuses a store that is current
+    decode_failures = len(store.index.skipped) - len(index.skipped)
+    if not store.built and decode_failures > 0:
+        # the frames that failed to decode warned when the store was built; say it again
+        from tinyplaces.datasets._sources import FrameSkippedWarning
+
+        warnings.warn(f"{decode_failures} frames could not be decoded when the cached "
+                      f"tiny-image store {store.path} was built and are left out (the "
+                      "index's 'skipped' record lists them).", FrameSkippedWarning,
+                      stacklevel=2)
     return store.images.astype(np.float32) / np.float32(255), store.index
 
 
@@ -327,6 +348,10 @@ def train_model(data, model_path, *, labs=None, parts=None, sequences=None, cond
     from tinyplaces.recognition.recognizer import PlaceRecognizer
 
     t0 = time.perf_counter()
+    folder = Path(model_path).expanduser().parent
+    if not folder.is_dir():  # say so now, not after training
+        raise FileNotFoundError(f"Cannot save the model to {model_path}: the folder "
+                                f"{folder} does not exist.")
     index, _ = load_data(_training_split(data), labs=labs, parts=parts, sequences=sequences,
                          conditions=conditions)
     tiny, index = tiny_images(index, cache)
@@ -363,32 +388,55 @@ def _run_lengths(values):
     return _runs(values)
 
 
-def evaluate_model(model_path, data, *, threshold=None, cache=None):
+def evaluate_model(model_path, data, *, threshold=None, labs=None, parts=None,
+                   sequences=None, conditions=None, cache=None):
     """The Table 1 measures of a saved model on a labelled data set (its ``eval/`` when
-    it has ``train/`` and ``eval/``)."""
+    it has ``train/`` and ``eval/``), optionally a selection of COLD runs.
+
+    Frames of rooms the model does not know count as errors, with a warning naming those
+    rooms; when the data shares no room with the model it is an error. Rates that cannot
+    be measured (nothing accepted) are None.
+    """
     from tinyplaces.recognition.decision import accuracy, threshold_scores
 
     rec = _load_recognizer(model_path)
+    if rec.head == "svm" and threshold is not None:
+        raise ValueError(f"{model_path} has an SVM head, which gives margins, not "
+                         "probabilities: --threshold does not apply to it.")
     threshold = rec.threshold if threshold is None else threshold
     path = Path(data).expanduser()
     if (path / "train").is_dir() and (path / "eval").is_dir():
         path = path / "eval"
-    index, kind = load_data(path)
+    index, kind = load_data(path, labs=labs, parts=parts, sequences=sequences,
+                            conditions=conditions)
     tiny, index = tiny_images(index, cache)
     y = _labels(index)
-    out = {"model": str(model_path), "data": str(path), "n_frames": int(len(y))}
+    known = np.isin(y, rec.classes_)
+    if len(y) and not known.any():
+        raise ValueError(f"{path} shares no room with the model: the data has "
+                         f"{', '.join(sorted(set(y.tolist())))}; the model knows "
+                         f"{', '.join(map(str, rec.classes_))}.")
+    strangers = sorted(set(y[~known].tolist()))
+    if strangers:
+        warnings.warn(f"{int((~known).sum())} of {len(y)} frames are of rooms the model "
+                      f"does not know ({', '.join(strangers)}); they count as errors.",
+                      UserWarning, stacklevel=2)
+    out = {"model": str(model_path), "data": str(path), "n_frames": int(len(y)),
+           "n_skipped": len(index.skipped), "rooms_unknown_to_model": strangers}
     if rec.head == "svm":
         out["no_threshold"] = accuracy(y, rec.predict(tiny))
         return out
     P = rec.predict_proba(tiny)
     out["no_threshold"] = accuracy(y, rec.classes_[P.argmax(1)])
     out["threshold"], out["acceptance"] = threshold_scores(y, P, rec.classes_, threshold)
-    if kind == "cold":
-        H = rec.hmm_.predict_proba(P, _run_lengths(np.asarray(index["sequence_id"])))
+    lengths = _run_lengths(np.asarray(index["sequence_id"]))
+    if kind == "cold" or (kind == "manifest" and (lengths > 1).any()):  # time order
+        H = rec.hmm_.predict_proba(P, lengths)
         out["temporal"] = accuracy(y, rec.classes_[H.argmax(1)])
         out["temporal_threshold"], out["temporal_acceptance"] = threshold_scores(
             y, H, rec.classes_, threshold)
-    return out
+    return {k: None if isinstance(v, float) and not np.isfinite(v) else v
+            for k, v in out.items()}
 
 
 def _time_key(name):
@@ -464,14 +512,18 @@ def predict_frames(model_path, inputs, *, threshold=None, temporal=False):
 
     A frame that cannot be read or decoded is not a crash: it warns
     (``FrameSkippedWarning``) and yields ``decision="skipped"``, None probabilities,
-    ``accepted=False`` and its ``error``; the temporal filter passes over it.
+    ``accepted=False`` and its ``error``; the temporal filter passes over it. With an SVM
+    model the probabilities are None and every frame is accepted (``threshold`` and
+    ``temporal`` are errors).
     """
     from tinyplaces.preprocessing import TinyImages
     from tinyplaces.recognition.decision import decide
 
     rec = _load_recognizer(model_path)
-    if rec.head != "softmax":
-        raise ValueError(f"{model_path} has an SVM head: predict needs probabilities "
+    svm = rec.head != "softmax"
+    if svm and (threshold is not None or temporal):
+        raise ValueError(f"{model_path} has an SVM head, which gives margins, not "
+                         "probabilities: --threshold and --temporal need a softmax model "
                          "(train with --head softmax).")
     threshold = rec.threshold if threshold is None else threshold
     index = load_inputs(inputs)
@@ -480,6 +532,18 @@ def predict_frames(model_path, inputs, *, threshold=None, temporal=False):
     bad = {rec_["position"]: rec_["reason"] for rec_ in reader.skipped_}
     good = np.array([i for i in range(len(index)) if i not in bad], dtype=np.intp)
     classes = rec.classes_.tolist()
+    if svm:  # one decision a frame, no probabilities, nothing rejected
+        labels = rec.predict(X) if len(good) else []
+        row_of = {int(i): k for k, i in enumerate(good)}
+        for i, (src, mem) in enumerate(zip(index["source"], index["member"], strict=True)):
+            name = f"{src}::{mem}" if mem else str(src)
+            if i in bad:
+                yield {"frame": name, "probabilities": dict.fromkeys(classes),
+                       "decision": "skipped", "accepted": False, "error": bad[i]}
+            else:
+                yield {"frame": name, "probabilities": dict.fromkeys(classes),
+                       "decision": str(labels[row_of[i]]), "accepted": True}
+        return
     P = rec.predict_proba(X) if len(good) else np.zeros((0, len(classes)))
     if temporal and len(good):
         P = rec.hmm_.predict_proba(P, _run_lengths(np.asarray(index["sequence_id"])[good]))

@@ -81,6 +81,14 @@ def make_head(head="softmax", *, C=None, max_iter=1000, random_state=None):
                      random_state=random_state)
 
 
+def _lengths_of(X, lengths):
+    """``lengths`` as given, else a FrameIndex's runs of ``sequence_id`` (so that no
+    transition is counted, and the filter never runs, across two runs), else None."""
+    if lengths is None and hasattr(X, "lengths") and hasattr(X, "sequence_ids"):
+        return X.lengths()
+    return lengths
+
+
 class PlaceRecognizer(ClassifierMixin, BaseEstimator):
     """Semantic place recognizer of Hasasneh, Frenoux & Tarroux (ICINCO 2012).
 
@@ -255,7 +263,8 @@ class PlaceRecognizer(ClassifierMixin, BaseEstimator):
             Room labels.
         lengths : array-like of int, default=None
             Lengths of the consecutive sequences of ``X`` (time order) for the transition
-            counts of the temporal filter ``hmm_``; None: one sequence.
+            counts of the temporal filter ``hmm_``; None: the runs of ``sequence_id`` when
+            ``X`` is a FrameIndex, else one sequence.
 
         Returns
         -------
@@ -288,6 +297,8 @@ class PlaceRecognizer(ClassifierMixin, BaseEstimator):
         X : images, as for :meth:`fit`.
         y : array-like of shape (n,)
         lengths : array-like of int, default=None
+            Sequence lengths for the filter's transition counts; None: the runs of
+            ``sequence_id`` when ``X`` is a FrameIndex, else one sequence.
 
         Returns
         -------
@@ -308,7 +319,7 @@ class PlaceRecognizer(ClassifierMixin, BaseEstimator):
         self.classes_ = head.classes_
         if self.head == "softmax":
             self.hmm_ = HMMFilter(smoothing=self.temporal_smoothing,
-                                  classes=self.classes_).fit(y, lengths)
+                                  classes=self.classes_).fit(y, _lengths_of(X, lengths))
         elif hasattr(self, "hmm_"):
             del self.hmm_
         return self
@@ -389,14 +400,15 @@ class PlaceRecognizer(ClassifierMixin, BaseEstimator):
         ----------
         X : images of one or more sequences, in time order.
         lengths : array-like of int, default=None
-            Sequence lengths; None: one sequence.
+            Sequence lengths; None: the runs of ``sequence_id`` when ``X`` is a
+            FrameIndex, else one sequence.
 
         Returns
         -------
         ndarray of shape (n, n_classes)
         """
         P = self.predict_proba(X)
-        return self.hmm_.predict_proba(P, lengths)
+        return self.hmm_.predict_proba(P, _lengths_of(X, lengths))
 
     def predict(self, X, threshold="default", temporal=False, lengths=None):
         """Room of each image, or ``unknown_label`` when the top probability < threshold.
@@ -410,7 +422,7 @@ class PlaceRecognizer(ClassifierMixin, BaseEstimator):
         temporal : bool, default=False
             Decide on the HMM-filtered posteriors (:meth:`predict_sequence_proba`).
         lengths : array-like of int, default=None
-            Sequence lengths when ``temporal``.
+            Sequence lengths when ``temporal`` (as for :meth:`predict_sequence_proba`).
 
         Returns
         -------
