@@ -130,3 +130,19 @@ def test_train_checks_the_output_folder_first(tiny_world, tmp_path):  # noqa: F8
         mp.undo()
     assert result.exit_code == 1
     assert "Cannot save the model" in result.output and "does not exist" in result.output
+
+
+def test_option_errors_name_the_option(model, tiny_world, tmp_path):  # noqa: F811
+    for args, what in (
+            (["predict", str(model), str(tiny_world), "--threshold", "7"], "--threshold"),
+            (["evaluate", str(model), str(tiny_world), "--threshold", "-1"], "--threshold"),
+            (["train", str(tiny_world), "-o", str(tmp_path / "m.tp"), "--backend", "jax"],
+             "--backend"),
+            (["train", str(tiny_world), "-o", str(tmp_path / "m.tp"), "--device", "cuda"],
+             "--backend torch"),
+            (["train", str(tiny_world), "-o", str(tmp_path / "m.tp"), "--max-frames", "0"],
+             "--max-frames"),
+            (["reproduce", "--backend", "jax", "--out", str(tmp_path / "r")], "--backend")):
+        result = runner.invoke(app, args)
+        assert result.exit_code == 1, (args, result.output)
+        assert result.output.startswith("error:") and what in result.output, result.output

@@ -23,6 +23,8 @@ def reproduce(
     seed: Annotated[int, typer.Option("--seed", help="Random seed of everything.")] = 0,
     backend: Annotated[str, typer.Option(
         "--backend", help="DBN backend: auto (torch if installed), numpy or torch.")] = "auto",
+    device: Annotated[str, typer.Option(
+        "--device", help="torch device of the DBN, e.g. cuda (torch backend).")] = "cpu",
 ):
     """Run the paper's experiments; default data: the simulated world (built once, cached)."""
     from rich.console import Console
@@ -31,6 +33,8 @@ def reproduce(
     from tinyplaces.experiments.run import check_sources
     from tinyplaces.experiments.run import reproduce as run
 
+    if backend not in ("auto", "numpy", "torch"):
+        raise ValueError(f"--backend must be auto, numpy or torch; got {backend!r}.")
     check_sources(cold, folder, out)  # a wrong path fails before the progress bar starts
     with Progress(TextColumn("{task.description}"), BarColumn(), TimeElapsedColumn(),
                   console=Console(stderr=True), transient=True) as bar:
@@ -40,7 +44,8 @@ def reproduce(
             bar.update(task, description=message, completed=fraction)
 
         results, files = run(cold=cold, folder=folder, out=out, quick=quick,
-                             random_state=seed, backend=backend, progress=progress)
+                             random_state=seed, backend=backend, device=device,
+                             progress=progress)
     s, d = results["summary"], results["data"]
     typer.echo(f"data: {d['kind']} ({'real' if d['real'] else 'simulated'}), "
                f"{d['n_frames']} frames, {len(results['table1'])} cells")

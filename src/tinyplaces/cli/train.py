@@ -28,11 +28,20 @@ def train(
     max_frames: Annotated[int | None, typer.Option(
         "--max-frames", help="Use at most this many frames (evenly spaced).")] = None,
     backend: Annotated[str, typer.Option("--backend", help="numpy or torch.")] = "numpy",
+    device: Annotated[str, typer.Option(
+        "--device", help="torch device of the DBN, e.g. cuda (needs --backend torch).")
+    ] = "cpu",
     seed: Annotated[int, typer.Option("--seed", help="Random seed.")] = 0,
 ):
     """Train a place recognizer on DATA and save it to MODEL."""
     from tinyplaces.experiments.run import train_model
 
+    if backend not in ("numpy", "torch"):
+        raise ValueError(f"--backend must be numpy or torch; got {backend!r}.")
+    if device != "cpu" and backend != "torch":
+        raise ValueError(f"--device {device} needs --backend torch.")
+    if max_frames is not None and max_frames < 2:
+        raise ValueError(f"--max-frames must be at least 2; got {max_frames}.")
     try:
         sizes = tuple(int(h) for h in hidden.split(","))
     except ValueError:
@@ -42,7 +51,7 @@ def train(
     info = train_model(data, output, labs=lab or None, parts=part or None, sequences=seqs,
                        conditions=condition or None, head=head, hidden_layer_sizes=sizes,
                        n_iter=n_iter, C=c, max_frames=max_frames, backend=backend,
-                       random_state=seed)
+                       device=device, random_state=seed)
     typer.echo(f"saved {info['model']}: {info['n_frames']} frames, rooms "
                f"{', '.join(map(str, info['rooms']))}, training accuracy "
                f"{100 * info['train_accuracy']:.1f}% ({info['seconds']:.1f} s)")

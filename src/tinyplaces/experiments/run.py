@@ -196,7 +196,7 @@ def check_sources(cold=None, folder=None, out=None):
 
 
 def reproduce(*, cold=None, folder=None, out="report", quick=False, random_state=0,
-              backend="auto", cache=None, progress=None):
+              backend="auto", device="cpu", cache=None, progress=None):
     """The paper's experiments end to end: data -> tiny images -> protocol -> report.
 
     Parameters
@@ -214,6 +214,8 @@ def reproduce(*, cold=None, folder=None, out="report", quick=False, random_state
     backend : {"auto", "numpy", "torch"}, default="auto"
         DBN backend; "auto" takes torch when it is installed (the same algorithm, about
         twice as fast on CPU here), else NumPy.
+    device : str, default="cpu"
+        torch device of the DBN (e.g. ``"cuda"``); needs the torch backend.
     progress : callable(message, fraction) or None
 
     Returns
@@ -234,6 +236,8 @@ def reproduce(*, cold=None, folder=None, out="report", quick=False, random_state
         import importlib.util
 
         backend = "torch" if importlib.util.find_spec("torch") is not None else "numpy"
+    if device != "cpu" and backend != "torch":
+        raise ValueError(f"device {device!r} needs the torch backend; got {backend!r}.")
     t_start = time.perf_counter()
     timings = {}
     if folder is not None:
@@ -287,7 +291,8 @@ def reproduce(*, cold=None, folder=None, out="report", quick=False, random_state
         tiny, labels, cells, sequence_ids=np.asarray(index["sequence_id"]),
         temporal=temporal, n_iter=mode["n_iter"], max_dbn_frames=mode["max_dbn_frames"],
         hidden_layer_sizes=mode["hidden_layer_sizes"],
-        backend=backend, random_state=random_state, progress=inner, **settings)
+        backend=backend, random_state=random_state, progress=inner,
+        dbn_params=None if device == "cpu" else {"device": device}, **settings)
     timings["protocol_s"] = time.perf_counter() - t0
     results["timings"] = {**timings, **results["timings"]}
     results = {
@@ -301,6 +306,7 @@ def reproduce(*, cold=None, folder=None, out="report", quick=False, random_state
                    "n_iter": mode["n_iter"], "max_dbn_frames": mode["max_dbn_frames"],
                    "hidden_layer_sizes": list(mode["hidden_layer_sizes"]),
                    "batch_size": settings["batch_size"], "backend": backend,
+                   "device": device,
                    "head_C": settings["C"], "svm_C": settings["svm_C"],
                    "whitening_epsilon": settings["whitening_params"]["epsilon"],
                    "whitening_unit_variance": settings["whitening_params"]["unit_variance"],
@@ -339,7 +345,7 @@ def _training_split(path):
 
 def train_model(data, model_path, *, labs=None, parts=None, sequences=None, conditions=None,
                 head="softmax", hidden_layer_sizes=(256, 128), n_iter=100, C=None,
-                max_frames=None, backend="numpy", random_state=0, cache=None):
+                max_frames=None, backend="numpy", device="cpu", random_state=0, cache=None):
     """Fit a PlaceRecognizer on a data set (its ``train/`` if it has one) and save it.
 
     Returns a dict: model path, frames used, rooms, training accuracy, seconds.
@@ -361,7 +367,9 @@ def train_model(data, model_path, *, labs=None, parts=None, sequences=None, cond
         rows = rows[np.linspace(0, len(rows) - 1, max_frames).round().astype(int)]
     seq = np.asarray(index["sequence_id"])[rows]
     rec = PlaceRecognizer(head=head, hidden_layer_sizes=tuple(hidden_layer_sizes),
-                          n_iter=n_iter, C=C, backend=backend, random_state=random_state)
+                          n_iter=n_iter, C=C, backend=backend,
+                          dbn_params=None if device == "cpu" else {"device": device},
+                          random_state=random_state)
     rec.fit(tiny[rows], labels[rows], lengths=_run_lengths(seq))
     if len(rows) < len(index) and head == "softmax":
         # the filter runs at every frame: count its transitions between consecutive frames
@@ -388,6 +396,12 @@ def _run_lengths(values):
     return _runs(values)
 
 
+def _check_threshold(threshold):
+    if threshold is not None and not (isinstance(threshold, (int, float))
+                                      and 0.0 <= threshold <= 1.0):
+        raise ValueError(f"--threshold must be a probability in [0, 1]; got {threshold!r}.")
+
+
 def evaluate_model(model_path, data, *, threshold=None, labs=None, parts=None,
                    sequences=None, conditions=None, cache=None):
     """The Table 1 measures of a saved model on a labelled data set (its ``eval/`` when
@@ -399,6 +413,7 @@ def evaluate_model(model_path, data, *, threshold=None, labs=None, parts=None,
     """
     from tinyplaces.recognition.decision import accuracy, threshold_scores
 
+    _check_threshold(threshold)
     rec = _load_recognizer(model_path)
     if rec.head == "svm" and threshold is not None:
         raise ValueError(f"{model_path} has an SVM head, which gives margins, not "
@@ -519,6 +534,7 @@ def predict_frames(model_path, inputs, *, threshold=None, temporal=False):
     from tinyplaces.preprocessing import TinyImages
     from tinyplaces.recognition.decision import decide
 
+    _check_threshold(threshold)
     rec = _load_recognizer(model_path)
     svm = rec.head != "softmax"
     if svm and (threshold is not None or temporal):
