@@ -199,3 +199,210 @@ def test_corrupt_frames_raise_or_skip(tmp_path):
     good = TinyImages().transform([paths[0], paths[2]])
     assert np.array_equal(X, good)
     assert Path(t.skipped_[1]["source"]) == garbage
+
+
+# -- bit depth: 16-bit, "I" and "F" images are scaled, not clipped at 255 ----------------
+
+
+def _gray_frames(n=3, size=(640, 480)):
+    """8-bit gray frames (h, w): decoded photographs (or synthetic scenes), then noise."""
+    frames = [np.asarray(Image.open(io.BytesIO(d)).convert("L")) for d in _photo_jpegs(n, size)]
+    rng = np.random.default_rng(4)
+    return frames + [rng.integers(0, 256, (size[1], size[0])).astype(np.uint8)]
+
+
+def test_16_bit_images_give_the_tiny_image_of_their_8_bit_version(tmp_path):
+    for k, gray in enumerate(_gray_frames()):
+        Image.fromarray(gray).save(tmp_path / f"{k}-8.png")
+        wide = gray.astype(np.uint16) * 257  # the 16-bit copy: 0..255 -> 0..65535
+        assert wide.max() > 255  # convert("L") would clip these to white
+        im16 = Image.fromarray(wide)
+        im16.save(tmp_path / f"{k}-16.png")
+        im16.save(tmp_path / f"{k}-16.tif")
+        im16.convert("I").save(tmp_path / f"{k}-I.tif")  # 32-bit integer container
+        Image.fromarray(gray.astype(np.float32) / 255).save(tmp_path / f"{k}-F.tif")
+        header = f"P5\n{gray.shape[1]} {gray.shape[0]}\n65535\n".encode()
+        (tmp_path / f"{k}-16.pgm").write_bytes(header + wide.astype(">u2").tobytes())
+        ref = tiny_image(tmp_path / f"{k}-8.png").astype(int)
+        assert ref.min() < 200  # a photograph, not a white page
+        for name, mode in [("16.png", "I;16"), ("16.tif", "I;16"), ("I.tif", "I"),
+                           ("F.tif", "F"), ("16.pgm", "I")]:
+            path = tmp_path / f"{k}-{name}"
+            assert Image.open(path).mode == mode, name
+            diff = np.abs(tiny_image(path).astype(int) - ref)
+            assert diff.max() <= 1, name  # within one gray level (1/255)
+            assert diff.mean() < 0.05, name
+    # the public path: same rows within 1/255
+    t = TinyImages()
+    X8 = t.transform([tmp_path / f"{k}-8.png" for k in range(4)])
+    X16 = t.transform([tmp_path / f"{k}-16.png" for k in range(4)])
+    assert np.abs(X16 - X8).max() <= 1 / 255 + 1e-6
+
+
+def test_16_bit_levels_that_are_no_8_bit_copy():
+    rng = np.random.default_rng(5)
+    wide = rng.integers(0, 65536, (48, 64)).astype(np.uint16)
+    wide[:24] //= 300  # a dark half: values < 256 stay dark, not read as 8-bit
+    buf = io.BytesIO()
+    Image.fromarray(wide).save(buf, "PNG")
+    exact = _oracle(wide / 257.0, 2)  # area mean in 8-bit units, unrounded
+    got = tiny_image(buf.getvalue())
+    assert np.abs(got - exact).max() <= 0.5 + 1e-2
+    assert got[:12].max() <= 1 and got[12:].mean() > 100
+
+
+@pytest.mark.parametrize("values, mode, problem", [
+    (np.full((48, 64), 200.0, np.float32), "F", r"\[200, 200\]"),
+    (np.full((48, 64), -0.5, np.float32), "F", r"\[-0.5, -0.5\]"),
+    (np.full((48, 64), np.nan, np.float32), "F", "NaN"),
+    (np.full((48, 64), 70000, np.int32), "I", r"\[70000, 70000\]"),
+    (np.full((48, 64), -1, np.int32), "I", r"\[-1, -1\]"),
+])
+def test_high_bit_depth_without_a_known_white_raises(tmp_path, values, mode, problem):
+    path = tmp_path / "deep.tif"
+    Image.fromarray(values).save(path)
+    assert Image.open(path).mode == mode
+    with pytest.raises(ValueError, match=rf"deep\.tif: .*mode '{mode}'.*{problem}"):
+        tiny_image(path)
+    with pytest.raises(ValueError, match=rf"Cannot make a tiny image of .*deep\.tif.*'{mode}'"):
+        TinyImages().transform([path])
+    t = TinyImages(on_error="skip")
+    with pytest.warns(FrameSkippedWarning):
+        assert t.transform([path]).shape == (0, 768)
+    assert f"mode '{mode}'" in t.skipped_[0]["reason"]
+
+
+# -- decoded frames given as arrays ------------------------------------------------------
+
+
+def _colour_frames():
+    """Decoded frames of several sizes and layouts, as a camera driver hands them."""
+    rgb = [np.asarray(Image.open(io.BytesIO(d)).convert("RGB")) for d in _photo_jpegs(2)]
+    rng = np.random.default_rng(6)
+    return [
+        rgb[0],                                                        # (480, 640, 3)
+        np.asarray(Image.fromarray(rgb[1]).convert("L")),              # (480, 640)
+        rng.integers(0, 256, (481, 645, 4)).astype(np.uint8),          # RGBA, odd crop
+        rng.integers(0, 256, (256, 256, 3)).astype(np.uint8),          # square
+        rng.integers(0, 256, (48, 64, 1)).astype(np.uint8),            # gray with an axis
+        rng.integers(0, 256, (30, 40)).astype(np.uint8),               # smaller than 4x
+    ]
+
+
+def _saved_png(frame, path):
+    Image.fromarray(frame[..., 0] if frame.ndim == 3 and frame.shape[2] == 1 else frame).save(path)
+    return path
+
+
+def test_frames_as_arrays_equal_their_lossless_files(tmp_path):
+    frames = _colour_frames()
+    copies = [f.copy() for f in frames]
+    paths = [_saved_png(f, tmp_path / f"{i}.png") for i, f in enumerate(frames)]
+    t = TinyImages()
+    X = t.transform(frames)
+    assert X.shape == (len(frames), 768) and X.dtype == np.float32
+    assert np.array_equal(X, t.transform(paths))  # exactly, the same full-decode path
+    assert all(np.array_equal(a, b) for a, b in zip(frames, copies, strict=True))  # unchanged
+    from tinyplaces.preprocessing.tiny import tiny_frame
+
+    for frame, path in zip(frames, paths, strict=True):
+        assert np.array_equal(tiny_frame(frame), tiny_image(path))
+    # stacked frames (n, H, W, C) and (n, H, W) give the rows of the list
+    assert np.array_equal(t.transform(np.stack([frames[0]] * 2)), X[[0, 0]])
+    assert np.array_equal(t.transform(np.stack([frames[1]] * 3)), X[[1, 1, 1]])
+    assert np.array_equal(t.transform(frames[0][None]), X[:1])
+
+
+def test_decoded_jpeg_frames_equal_the_file_full_decode(tmp_path):
+    # the robot's case: np.asarray(Image.open(f)) of a camera's JPEG, at 640x480 and 320x240
+    path = tmp_path / "f.jpg"
+    for size in [(640, 480), (320, 240)]:
+        for data in _photo_jpegs(2, size=size):
+            path.write_bytes(data)
+            frame = np.asarray(Image.open(path))  # (h, w, 3) uint8
+            got = TinyImages().transform([frame])
+            assert np.array_equal(got, TinyImages(fast=False).transform([path]))
+            fast = TinyImages().transform([path])
+            assert np.abs(got - fast).max() <= 2 / 255 + 1e-6  # the draft decode's bound
+
+
+def test_float_frames_are_their_8_bit_levels(tmp_path):
+    frames = _colour_frames()[:4]
+    ref = TinyImages().transform(frames)
+    for dtype in (np.float32, np.float64):
+        assert np.array_equal(TinyImages().transform([f.astype(dtype) / 255 for f in frames]),
+                              ref)
+    rng = np.random.default_rng(7)
+    x = rng.random((60, 80, 3))  # any fractions: like the PNG of rint(255 x)
+    png = _saved_png(np.rint(x * 255).astype(np.uint8), tmp_path / "x.png")
+    assert np.array_equal(TinyImages().transform([x]), TinyImages().transform([png]))
+
+
+def test_tiny_arrays_stay_tiny():
+    rng = np.random.default_rng(8)
+    T = rng.random((3, 24, 32)).astype(np.float32)
+    t = TinyImages()
+    # floats pass through unrounded, as a stack or as a list of (24, 32) or (768,) images
+    assert np.array_equal(t.transform(T), T.reshape(3, 768))
+    assert np.array_equal(t.transform(list(T)), T.reshape(3, 768))
+    assert np.array_equal(t.transform(list(T.reshape(3, 768))), T.reshape(3, 768))
+    assert np.array_equal(t.transform(T.tolist()), T.reshape(3, 768))  # nested lists
+    U = (T * 255).round().astype(np.uint8)
+    assert np.array_equal(t.transform(U), U.reshape(3, 768) / np.float32(255))
+    # a 32x24 colour or channel-axis stack is frames: the same levels, reduced (identity)
+    assert np.array_equal(t.transform(U[..., None]), t.transform(U))
+    assert np.array_equal(t.transform(np.repeat(U[..., None], 3, -1)), t.transform(U))
+
+
+@pytest.mark.parametrize("X, match", [
+    (np.zeros((480, 640), np.uint8), r"shape \(480, 640\)\. One \(H, W\) gray frame"),
+    (np.zeros((480, 640, 3), np.uint8), r"\(480, 640, 3\) would be 480 gray frames"),
+    (np.zeros((2, 480, 640, 2), np.uint8), r"\(480, 640, 2\).*C = 1 \(gray\), 3"),
+    ([np.zeros((480, 640, 5), np.uint8)], r"frame 0 of the list \(shape \(480, 640, 5\)"),
+    ([np.zeros((48, 64)), np.zeros((2, 48, 64, 3))], r"frame 1 .*\(2, 48, 64, 3\).*must be"),
+    (np.zeros((1, 2, 48, 64, 3)), r"shape \(1, 2, 48, 64, 3\)"),
+    ([np.full((48, 64), np.nan)], r"\(48, 64\), dtype float64\): .*NaN"),
+    ([np.full((48, 64, 3), 1.5, np.float32)], r"must lie in \[0, 1\]; got values in \[1.5"),
+    ([np.full((48, 64), -0.1)], r"\[-0.1, -0.1\]"),
+    ([np.zeros((0, 64), np.uint8)], r"\(0, 64\).*empty"),
+    (np.zeros((2, 48, 64), np.uint16), r"dtype uint16\): frames must be uint8"),
+    ([np.zeros((48, 64), bool)], r"dtype bool\): frames must be uint8"),
+    (np.zeros((2, 48, 64), bool), "numeric; got dtype bool"),
+])
+def test_bad_frames_raise_naming_the_problem(X, match):
+    for on_error in ("raise", "skip"):  # on_error is for files, not for bad arrays
+        with pytest.raises(ValueError, match=match):
+            TinyImages(on_error=on_error).transform(X)
+
+
+def test_paths_and_arrays_do_not_mix(tmp_path):
+    paths = _frames(tmp_path, 2)
+    frame = np.zeros((48, 64), np.uint8)
+    with pytest.raises(ValueError, match=r"not both: item 0 is a path and item 1 an array"):
+        TinyImages().transform([paths[0], frame, paths[1]])
+    with pytest.raises(ValueError, match=r"not both: item 1 is a path and item 0 an array"):
+        TinyImages().transform([frame, (str(paths[0]), "")])
+    # what the message advises
+    both = np.concatenate([TinyImages().transform(paths), TinyImages().transform([frame])])
+    assert both.shape == (3, 768)
+
+
+def test_empty_inputs_and_skipped_reset(tmp_path):
+    t = TinyImages(on_error="skip")
+    assert t.transform([]).shape == (0, 768)
+    assert t.transform(np.zeros((0, 480, 640), np.uint8)).shape == (0, 768)
+    with pytest.warns(FrameSkippedWarning):
+        t.transform([tmp_path / "missing.png"])
+    assert len(t.skipped_) == 1
+    t.transform([np.zeros((48, 64), np.uint8)])
+    assert t.skipped_ == []  # the array call left nothing out
+
+
+def test_decode_errors_name_no_memory_address(tmp_path):
+    from tinyplaces.preprocessing.tiny import tiny_chunk
+
+    f = tmp_path / "x.jpg"
+    f.write_bytes(b"garbage")
+    ((pos, reason),) = tiny_chunk([(str(f), "")])[1]
+    assert pos == 0 and reason.startswith("cannot decode: UnidentifiedImageError")
+    assert "0x" not in reason and "BytesIO" not in reason

@@ -180,3 +180,17 @@ def test_a_frame_index_brings_its_runs_to_the_filter(tmp_path):
     np.testing.assert_allclose(rec.predict_sequence_proba(frames),
                                rec.hmm_.predict_proba(P, [15, 15]))
     assert not np.allclose(rec.predict_sequence_proba(frames), rec.hmm_.predict_proba(P))
+
+
+def test_camera_frames_as_arrays_equal_their_files(tmp_path):
+    """A robot's driver gives full-size arrays: they are reduced exactly like the same
+    frame stored losslessly, so the probabilities agree."""
+    X, y = rooms_data(10)
+    rec = PlaceRecognizer(**SMALL).fit(X, y)
+    rng = np.random.default_rng(5)
+    frame = (rng.random((480, 640, 3)) * 255).astype(np.uint8)
+    Image.fromarray(frame).save(tmp_path / "frame.png")
+    np.testing.assert_array_equal(rec.predict_proba([frame]),
+                                  rec.predict_proba([str(tmp_path / "frame.png")]))
+    with pytest.raises(ValueError, match="list of image paths or a list of arrays, not both"):
+        rec.predict_proba([frame, str(tmp_path / "frame.png")])

@@ -20,12 +20,21 @@ cells aligned to decoded pixels (1/4 for 640x480, 1/8 for 256x256), else the coa
 that still leaves four decoded pixels per cell. The entropy decoding is not skipped, so
 the gain is the IDCT, chroma and colour work (3-6x a plain full decode + resize,
 depending on how much the frames compress); the tests bound the difference.
+
+Bit depth: Pillow's ``convert("L")`` clips images of more than 8 bits (a 16-bit
+photograph would come out white), so :func:`gray_levels` scales those to 8-bit units
+instead ("I;16" by 1/257, "I" read as 16-bit, "F" as fractions of white); see there.
+
+Frames already decoded (a camera driver's arrays) go through :func:`tiny_frame`: the
+array becomes the image its lossless 8-bit file would decode to, then follows the same
+full-decode path as a file.
 """
 
 import functools
 import io
 import math
 import os
+import re
 from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
 
 import numpy as np
@@ -33,8 +42,8 @@ from PIL import Image
 
 from tinyplaces.datasets._sources import read_frame_bytes
 
-__all__ = ["HEIGHT", "WIDTH", "area_weights", "crop_box", "jpeg_scale", "tiny_from_array",
-           "tiny_image", "tiny_images"]
+__all__ = ["HEIGHT", "WIDTH", "area_weights", "crop_box", "frame_image", "gray_levels",
+           "jpeg_scale", "tiny_frame", "tiny_from_array", "tiny_image", "tiny_images"]
 
 HEIGHT, WIDTH = 24, 32
 ASPECT = WIDTH / HEIGHT  # 4:3
@@ -103,7 +112,64 @@ def jpeg_scale(width, height, box):
     return 1
 
 
-def _decode_tiny(data, fast):
+def gray_levels(im, name=None):
+    """A decoded PIL image -> its gray levels (h, w) in 8-bit units (0..255).
+
+    8-bit and colour modes go through Pillow's ``convert("L")`` (ITU-R 601-2 luma, the
+    same weights as JPEG's Y) and stay uint8. Modes of more than 8 bits would be
+    clipped at 255 by that conversion, so they are scaled instead, to float32 with no
+    intermediate rounding (the area mean is rounded once, at the end):
+
+    - ``"I;16"`` (any byte order): 16-bit, ``v / 257`` (that is ``255 * v / 65535``), so
+      the 16-bit copy of an 8-bit image (``v * 257``) gives exactly its gray levels.
+    - ``"I"`` (32-bit integer): the mode Pillow gives 16-bit data in other formats (PGM
+      with a maxval above 255, rescaled by Pillow to 0..65535; older Pillow's 16-bit
+      PNGs; ``convert("I")`` of an "I;16" image), so values in 0..65535 are read as
+      16-bit, like "I;16". Not guessed from the range: a dark 16-bit frame whose values
+      stay under 256 is dark, not an 8-bit image. Other values (a true 32-bit image,
+      whose white level is unknown) raise ``ValueError``.
+    - ``"F"`` (32-bit float): values in [0, 1] are fractions of white (``255 * v``);
+      others (HDR, depth, unscaled data) raise ``ValueError``, as do NaN and infinity.
+
+    ``name`` (the file, for instance) starts the error messages.
+    """
+    where = f"{name}: " if name else ""
+    mode = im.mode
+    if mode.startswith("I;16"):
+        return np.asarray(im).astype(np.float32) / np.float32(257)  # (h, w)
+    if mode == "I":
+        v = np.asarray(im)  # (h, w) int32
+        lo, hi = (int(v.min()), int(v.max())) if v.size else (0, 0)
+        if lo < 0 or hi > 65535:
+            raise ValueError(f"{where}a 32-bit integer image (mode 'I') is read as 16-bit "
+                             f"(0..65535), but its values lie in [{lo}, {hi}]: its white "
+                             "level is unknown. Save it with 8 or 16 bits per pixel.")
+        return v.astype(np.float32) / np.float32(257)
+    if mode == "F":
+        v = np.asarray(im)  # (h, w) float32
+        if not np.isfinite(v).all():
+            raise ValueError(f"{where}a 32-bit float image (mode 'F') holds NaN or infinity.")
+        lo, hi = (float(v.min()), float(v.max())) if v.size else (0.0, 0.0)
+        if lo < 0 or hi > 1:
+            raise ValueError(f"{where}a 32-bit float image (mode 'F') is read as fractions "
+                             f"of white in [0, 1], but its values lie in [{lo:g}, {hi:g}]. "
+                             "Scale it to [0, 1] or save it with 8 or 16 bits per pixel.")
+        return v * np.float32(255)
+    if mode != "L":
+        im = im.convert("L")
+    return np.asarray(im)  # (h, w) uint8; decodes here
+
+
+def _reduce(im, box, name=None):
+    """A decoded image -> (24, 32) uint8: gray levels, area mean over ``box``, rounded."""
+    gray = gray_levels(im, name)  # (h, w)
+    x0, y0, bw, bh = box
+    tiny = tiny_from_array(gray, (x0, y0, min(bw, gray.shape[1] - x0),
+                                  min(bh, gray.shape[0] - y0)))
+    return np.clip(np.rint(tiny), 0, 255).astype(np.uint8)
+
+
+def _decode_tiny(data, fast, name=None):
     """bytes -> (24, 32) uint8: decode, grayscale, crop 4:3, area average, round."""
     im = Image.open(io.BytesIO(data))
     size = im.size
@@ -117,12 +183,70 @@ def _decode_tiny(data, fast):
                 s = size[0] / im.size[0]
             # decoded pixel k covers source pixels [k*s, (k+1)*s)
             x0, y0, bw, bh = x0 / s, y0 / s, bw / s, bh / s
-    if im.mode != "L":
-        im = im.convert("L")  # ITU-R 601-2 luma, the same weights as JPEG's Y
-    gray = np.asarray(im)  # (h, w) uint8; decodes here
-    tiny = tiny_from_array(gray, (x0, y0, min(bw, gray.shape[1] - x0),
-                                  min(bh, gray.shape[0] - y0)))
-    return np.clip(np.rint(tiny), 0, 255).astype(np.uint8)
+    return _reduce(im, (x0, y0, bw, bh), name)
+
+
+# channels of an (h, w, c) frame -> the Pillow mode its 8-bit file decodes to
+_FRAME_MODES = {1: "L", 3: "RGB", 4: "RGBA"}
+
+
+def frame_image(frame, name="the frame"):
+    """A decoded frame as an array -> the PIL image its lossless 8-bit file decodes to.
+
+    ``frame`` is (h, w) gray or (h, w, c) with c = 1 (gray), 3 (RGB) or 4 (RGBA; alpha
+    is ignored by the grayscale conversion, as for a file), uint8 in 0..255 or float in
+    [0, 1]. Floats are rounded to 8 bits (``rint(255 * v)``), the levels their PNG would
+    hold, so they take the one grayscale conversion of 8-bit images (Pillow has no float
+    colour mode). Anything else raises ``ValueError`` naming ``name``, the shape, the
+    dtype and the problem.
+    """
+    arr = np.asarray(frame)
+    what = f"{name} (shape {arr.shape}, dtype {arr.dtype})"
+    if arr.ndim not in (2, 3) or (arr.ndim == 3 and arr.shape[2] not in _FRAME_MODES):
+        raise ValueError(f"{what}: a frame must be (H, W) gray or (H, W, C) with C = 1 "
+                         "(gray), 3 (RGB) or 4 (RGBA).")
+    if arr.shape[0] == 0 or arr.shape[1] == 0:
+        raise ValueError(f"{what}: the frame is empty.")
+    if arr.dtype.kind == "f":
+        if not np.isfinite(arr).all():
+            raise ValueError(f"{what}: the frame holds NaN or infinity.")
+        lo, hi = float(arr.min()), float(arr.max())
+        if lo < 0 or hi > 1:
+            raise ValueError(f"{what}: float frames must lie in [0, 1]; got values in "
+                             f"[{lo:g}, {hi:g}] (uint8 frames are 0..255).")
+        arr = np.rint(arr * 255).astype(np.uint8)
+    elif arr.dtype != np.uint8:
+        raise ValueError(f"{what}: frames must be uint8 (0..255) or float in [0, 1] (divide "
+                         "16-bit frames by 65535).")
+    if arr.ndim == 3 and arr.shape[2] == 1:
+        arr = arr[..., 0]
+    im = Image.fromarray(np.ascontiguousarray(arr))
+    assert im.mode == ("L" if arr.ndim == 2 else _FRAME_MODES[arr.shape[2]]), im.mode
+    return im
+
+
+def tiny_frame(frame, name="the frame"):
+    """One decoded frame given as an array -> its tiny image, (24, 32) uint8.
+
+    The frame (see :func:`frame_image` for what it may be) is reduced exactly as
+    :func:`tiny_image` reduces the same frame saved as a lossless 8-bit file (PNG): the
+    same grayscale conversion, centred 4:3 crop and area average, rounded.
+
+    Raises
+    ------
+    ValueError
+        The array is no frame (wrong ndim or channels, empty, NaN, out of range, dtype).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> frame = np.full((480, 640, 3), 200, dtype=np.uint8)
+    >>> t = tiny_frame(frame)
+    >>> t.shape, t.dtype, int(t.min())
+    ((24, 32), dtype('uint8'), 200)
+    """
+    im = frame_image(frame, name)
+    return _reduce(im, crop_box(*im.size), name)
 
 
 def tiny_image(source, member="", *, fast=True):
@@ -145,11 +269,14 @@ def tiny_image(source, member="", *, fast=True):
     Raises
     ------
     OSError, ValueError
-        The file is missing or cannot be decoded (PIL's own exception).
+        The file is missing or cannot be decoded (PIL's own exception), or its gray
+        levels have no known white (see :func:`gray_levels`).
     """
-    data = source if isinstance(source, (bytes, bytearray)) else read_frame_bytes(
-        os.fspath(source), member)
-    return _decode_tiny(data, fast)
+    if isinstance(source, (bytes, bytearray)):
+        return _decode_tiny(source, fast, "the image bytes")
+    source = os.fspath(source)
+    name = f"{source}::{member}" if member else source
+    return _decode_tiny(read_frame_bytes(source, member), fast, name)
 
 
 def tiny_chunk(items, fast=True):
@@ -171,8 +298,15 @@ def tiny_chunk(items, fast=True):
         try:
             out[i] = _decode_tiny(data, fast)
         except Exception as exc:  # noqa: BLE001 (see docstring)
-            errors.append((i, f"cannot decode: {type(exc).__name__}: {exc}"))
+            errors.append((i, f"cannot decode: {type(exc).__name__}: {_reason(exc)}"))
     return out, errors
+
+
+def _reason(exc):
+    """The exception's message without the in-memory buffer Pillow names in it
+    (``cannot identify image file <_io.BytesIO object at 0x7f...>``): the record names
+    the file already, and a memory address means nothing to a reader."""
+    return re.sub(r"\s*<_io\.BytesIO object at 0x[0-9a-fA-F]+>", "", str(exc)) or "?"
 
 
 def effective_n_jobs(n_jobs):

@@ -1,5 +1,14 @@
 """``TinyImages``: the scikit-learn step from frames (files, tar members, a frame index,
-or tiny arrays) to flat (n, 768) float32 tiny images in [0, 1]."""
+decoded frames as arrays, or tiny arrays) to flat (n, 768) float32 tiny images in [0, 1].
+
+Arrays are told apart by shape, so that ``(n, 24, 32)`` always means tiny images:
+
+    (n, 24, 32), (n, 768), or a list of (24, 32) / (768,)  ->  tiny images, as they are
+    (n, H, W), (n, H, W, C), or a list of (H, W) / (H, W, C) ->  full frames, reduced
+
+A stack of gray frames ``(n, H, W)`` narrower than 5 pixels is refused: it reads like
+one unbatched colour frame ``(H, W, C)``. A list holds paths or arrays, never both.
+"""
 
 import os
 
@@ -9,16 +18,21 @@ from sklearn.base import BaseEstimator, TransformerMixin, _fit_context
 from tinyplaces._validation import Integral, StrOptions
 from tinyplaces.datasets import FrameIndex
 from tinyplaces.datasets._sources import warn_skipped
-from tinyplaces.preprocessing.tiny import HEIGHT, WIDTH, tiny_images
+from tinyplaces.preprocessing.tiny import HEIGHT, WIDTH, tiny_frame, tiny_images
 
 __all__ = ["TinyImages", "as_locations"]
 
 N_PIXELS = HEIGHT * WIDTH
+_ACCEPTED = ("a FrameIndex, a sequence of image paths or of (tar path, member) pairs, "
+             f"tiny images (n, {HEIGHT}, {WIDTH}) or (n, {N_PIXELS}), or frames (a list of "
+             "(H, W) or (H, W, C) arrays, or one (n, H, W) or (n, H, W, C) array)")
 
 
 def as_locations(X):
     """``(source, member)`` pairs from a FrameIndex, or a list of paths / pairs; None
-    when ``X`` is an array (already tiny)."""
+    when ``X`` holds arrays (tiny images or frames). A list that mixes paths and arrays
+    raises ``ValueError``: the two fail differently (``on_error="skip"`` leaves out
+    unreadable files, a bad array always raises), so their rows would not line up."""
     if isinstance(X, FrameIndex):
         return X.locations()
     if isinstance(X, (str, bytes, os.PathLike)):
@@ -29,33 +43,73 @@ def as_locations(X):
     try:
         items = list(X)
     except TypeError:
-        raise ValueError("TinyImages takes a FrameIndex, a sequence of image paths or of "
-                         "(tar path, member) pairs, or an array of tiny images (n, 24, 32) "
-                         f"or (n, 768); got {type(X).__name__}.") from None
+        raise ValueError(f"TinyImages takes {_ACCEPTED}; got {type(X).__name__}.") from None
     out = []
-    for item in items:
+    first = {}  # "path" / "array" -> position of the first such item
+    for i, item in enumerate(items):
         if isinstance(item, (str, os.PathLike)):
             out.append((os.fspath(item), ""))
+            first.setdefault("path", i)
         elif isinstance(item, tuple) and len(item) == 2:
             out.append((os.fspath(item[0]), str(item[1])))
+            first.setdefault("path", i)
         elif isinstance(item, (np.ndarray, list, int, float, np.number)):
-            return None  # numbers: an array given as nested lists
+            first.setdefault("array", i)  # numbers: an array given as nested lists
         else:
-            raise ValueError(f"TinyImages cannot read {item!r}: expected a path or a "
-                             "(tar path, member) pair.")
-    return out
+            raise ValueError(f"TinyImages cannot read {item!r}: expected a path, a "
+                             "(tar path, member) pair or an array.")
+    if "array" not in first:
+        return out
+    if "path" in first:
+        raise ValueError(f"TinyImages takes a list of image paths or a list of arrays, not "
+                         f"both: item {first['path']} is a path and item {first['array']} "
+                         "an array. Transform them separately and join the rows with "
+                         "np.concatenate.")
+    return None
 
 
-def _from_array(X):
-    """An already-tiny array -> (n, 768) float32 in [0, 1]."""
+def _is_tiny_shape(shape):
+    return shape in ((HEIGHT, WIDTH), (N_PIXELS,))
+
+
+def _from_arrays(X):
+    """Arrays (see the module notes) -> (n, 768) float32 in [0, 1]."""
+    if not (isinstance(X, np.ndarray) and X.dtype.kind in "biuf"):  # a list of arrays
+        items = [np.asarray(x) for x in X]
+        # frames, unless every item is tiny (then their stack is tiny images) or all are
+        # rows of numbers (nested lists: one array, checked below)
+        if any(a.ndim >= 2 for a in items) and not all(_is_tiny_shape(a.shape)
+                                                       for a in items):
+            return _from_frames(items, "frame {} of the list")
     arr = np.asarray(X)
     if arr.dtype.kind not in "biuf" or arr.dtype.kind == "b":
-        raise ValueError(f"Tiny images must be numeric; got dtype {arr.dtype}.")
+        raise ValueError(f"Tiny images and frames must be numeric; got dtype {arr.dtype}.")
     if arr.ndim == 3 and arr.shape[1:] == (HEIGHT, WIDTH):
-        arr = arr.reshape(len(arr), N_PIXELS)
-    if arr.ndim != 2 or arr.shape[1] != N_PIXELS:
-        raise ValueError(f"Tiny images must have shape (n, {HEIGHT}, {WIDTH}) or "
-                         f"(n, {N_PIXELS}); got {arr.shape}.")
+        return _from_tiny(arr.reshape(len(arr), N_PIXELS))
+    if arr.ndim == 2 and arr.shape[1] == N_PIXELS:
+        return _from_tiny(arr)
+    if arr.ndim == 3 and arr.shape[2] <= 4:
+        raise ValueError(f"An array of shape {arr.shape} would be {arr.shape[0]} gray frames "
+                         f"{arr.shape[2]} pixels wide; if it is one (H, W, C) frame, "
+                         "wrap it in a list ([frame]) or add the batch axis (frame[None]).")
+    if arr.ndim in (3, 4):
+        return _from_frames(arr, f"frame {{}} of the array of shape {arr.shape}")
+    hint = (" One (H, W) gray frame? Wrap it in a list ([frame]) or add the batch axis "
+            "(frame[None])." if arr.ndim == 2 else "")
+    raise ValueError(f"TinyImages takes {_ACCEPTED}; got an array of shape {arr.shape}.{hint}")
+
+
+def _from_frames(frames, name):
+    """Full frames -> (n, 768) float32: each reduced by :func:`tiny_frame`, its errors
+    naming it by ``name.format(position)``."""
+    out = np.zeros((len(frames), HEIGHT, WIDTH), dtype=np.uint8)  # (n, 24, 32)
+    for i, frame in enumerate(frames):
+        out[i] = tiny_frame(frame, name=name.format(i))
+    return _from_tiny(out.reshape(len(frames), N_PIXELS))
+
+
+def _from_tiny(arr):
+    """Tiny images (n, 768) -> float32 in [0, 1]: uint8 scaled by 1/255, floats checked."""
     if arr.dtype == np.uint8:
         return arr.astype(np.float32) / np.float32(255)
     if arr.dtype.kind in "iu":
@@ -72,11 +126,14 @@ def _from_array(X):
 class TinyImages(TransformerMixin, BaseEstimator):
     """Frames -> 32x24 grayscale tiny images, flat, float32 in [0, 1].
 
-    Each frame is decoded, converted to grayscale (ITU-R 601-2 luma), centre-cropped to
-    4:3 when its aspect differs (the widest centred 4:3 box; a 640x480 COLD frame is
-    kept whole) and area-averaged to width 32 x height 24, then rounded to 8 bits like
-    the tiny-image store, so frames and a store of them give identical arrays. JPEGs
-    are decoded at reduced scale by libjpeg (see :mod:`tinyplaces.preprocessing.tiny`).
+    Each frame is decoded, converted to grayscale (ITU-R 601-2 luma; images of 16 bits
+    are scaled to 8-bit units, not clipped), centre-cropped to 4:3 when its aspect
+    differs (the widest centred 4:3 box; a 640x480 COLD frame is kept whole) and
+    area-averaged to width 32 x height 24, then rounded to 8 bits like the tiny-image
+    store, so frames and a store of them give identical arrays. JPEGs are decoded at
+    reduced scale by libjpeg (see :mod:`tinyplaces.preprocessing.tiny`). Frames that
+    are already decoded (a camera driver's arrays) are reduced exactly as the same
+    frame saved as a lossless 8-bit file (PNG) would be.
 
     Stateless: ``fit`` only checks the parameters.
 
@@ -114,6 +171,10 @@ class TinyImages(TransformerMixin, BaseEstimator):
     >>> X = TinyImages().fit_transform(tiny)
     >>> X.shape, X.dtype, float(X.max())
     ((2, 768), dtype('float32'), 1.0)
+    >>> frames = [np.full((480, 640, 3), 51, dtype=np.uint8)]  # a camera's RGB frame
+    >>> X = TinyImages().fit_transform(frames)
+    >>> X.shape, round(float(X.max()), 3)
+    ((1, 768), 0.2)
     """
 
     _parameter_constraints = {
@@ -139,10 +200,15 @@ class TinyImages(TransformerMixin, BaseEstimator):
 
         Parameters
         ----------
-        X : FrameIndex, sequence of paths or (tar path, member) pairs, TinyStore, or
-            array of shape (n, 24, 32) or (n, 768)
-            Arrays are taken as already tiny: uint8 is scaled by 1/255, floats must lie
-            in [0, 1] and pass through.
+        X : FrameIndex, paths or (tar path, member) pairs, TinyStore, tiny images or frames
+            Tiny images: an array (n, 24, 32) or (n, 768), or a list of (24, 32) or
+            (768,) arrays; uint8 is scaled by 1/255, floats must lie in [0, 1] and pass
+            through. Frames (decoded, full size): a list of (H, W) gray or (H, W, C)
+            arrays (C = 1, 3 RGB or 4 RGBA), or one array (n, H, W) or (n, H, W, C)
+            whose (H, W) is not (24, 32); uint8 0..255 or float in [0, 1] (rounded to
+            8 bits first), each reduced like its lossless 8-bit file. A list holds
+            paths or arrays, not both. Bad arrays always raise ``ValueError``, whatever
+            ``on_error``, which is for frames that cannot be read or decoded.
 
         Returns
         -------
@@ -154,7 +220,8 @@ class TinyImages(TransformerMixin, BaseEstimator):
             X = X.images
         items = as_locations(X)
         if items is None:
-            return _from_array(X)
+            self.skipped_ = []
+            return _from_arrays(X)
         images, errors = tiny_images(items, fast=self.fast, n_jobs=self.n_jobs,
                                      verbose=self.verbose)
         if errors and self.on_error == "raise":
@@ -172,7 +239,7 @@ class TinyImages(TransformerMixin, BaseEstimator):
             self.skipped_.append({"position": pos, "source": source, "member": member,
                                   "reason": reason})
         warn_skipped(self.skipped_)
-        return _from_array(images[keep])
+        return _from_tiny(images[keep].reshape(-1, N_PIXELS))
 
     def __sklearn_tags__(self):
         tags = super().__sklearn_tags__()
