@@ -146,3 +146,22 @@ def test_option_errors_name_the_option(model, tiny_world, tmp_path):  # noqa: F8
         result = runner.invoke(app, args)
         assert result.exit_code == 1, (args, result.output)
         assert result.output.startswith("error:") and what in result.output, result.output
+
+
+def test_train_and_evaluate_on_a_tinyfy_store(tiny_world, tmp_path):  # noqa: F811
+    from test_train import FAST
+
+    store = tmp_path / "store"
+    assert runner.invoke(app, ["tinyfy", str(tiny_world), str(store)]).exit_code == 0
+    model_path = tmp_path / "m.tp"
+    result = runner.invoke(app, ["train", str(store), "-o", str(model_path), *FAST])
+    assert result.exit_code == 0, result.output
+    assert "80 frames" in result.output
+    from_store = json.loads(runner.invoke(app, ["evaluate", str(model_path), str(store),
+                                                "--json"]).output)
+    from_tree = json.loads(runner.invoke(app, ["evaluate", str(model_path), str(tiny_world),
+                                               "--json"]).output)
+    for key in ("n_frames", "no_threshold", "threshold", "acceptance", "temporal"):
+        assert from_store[key] == pytest.approx(from_tree[key]), key
+    result = runner.invoke(app, ["evaluate", str(model_path), str(store), "--lab", "x"])
+    assert result.exit_code == 1 and "is a tiny-image store" in result.output

@@ -90,6 +90,28 @@ def load_data(path, *, labs=None, parts=None, sequences=None, conditions=None):
                              f"folder ({folder_error}).") from None
 
 
+def load_tiny(path, *, labs=None, parts=None, sequences=None, conditions=None, cache=None):
+    """Tiny images (n, 24, 32) float32, their FrameIndex and the data kind, for a data path
+    (see :func:`load_data`) or a tiny-image store made by ``tinyplaces tinyfy`` (used as
+    it is, without decoding anything again)."""
+    path = Path(path).expanduser()
+    if (path / "provenance.json").is_file():
+        from tinyplaces.preprocessing import open_store
+
+        if any(v is not None for v in (labs, parts, sequences, conditions)):
+            raise ValueError(f"{path} is a tiny-image store: --lab, --part, --sequence and "
+                             "--condition select COLD runs; tinyfy the runs you want, or "
+                             "give the COLD tree.")
+        store = open_store(path)
+        index = store.index
+        kind = store.provenance.get("layout") or "index"  # cold, idol, folder, manifest
+        return store.images.astype(np.float32) / np.float32(255), index, kind
+    index, kind = load_data(path, labs=labs, parts=parts, sequences=sequences,
+                            conditions=conditions)
+    tiny, index = tiny_images(index, cache)
+    return tiny, index, kind
+
+
 def tiny_images(index, cache=None):
     """Tiny images of every frame of ``index`` (n, 24, 32) float32, decoded once into a
     store in the cache and reused, and the index of the frames kept (corrupt frames are
@@ -358,9 +380,8 @@ def train_model(data, model_path, *, labs=None, parts=None, sequences=None, cond
     if not folder.is_dir():  # say so now, not after training
         raise FileNotFoundError(f"Cannot save the model to {model_path}: the folder "
                                 f"{folder} does not exist.")
-    index, _ = load_data(_training_split(data), labs=labs, parts=parts, sequences=sequences,
-                         conditions=conditions)
-    tiny, index = tiny_images(index, cache)
+    tiny, index, _ = load_tiny(_training_split(data), labs=labs, parts=parts,
+                               sequences=sequences, conditions=conditions, cache=cache)
     labels = _labels(index)
     rows = np.arange(len(index))
     if max_frames is not None and len(rows) > max_frames:
@@ -422,9 +443,8 @@ def evaluate_model(model_path, data, *, threshold=None, labs=None, parts=None,
     path = Path(data).expanduser()
     if (path / "train").is_dir() and (path / "eval").is_dir():
         path = path / "eval"
-    index, kind = load_data(path, labs=labs, parts=parts, sequences=sequences,
-                            conditions=conditions)
-    tiny, index = tiny_images(index, cache)
+    tiny, index, kind = load_tiny(path, labs=labs, parts=parts, sequences=sequences,
+                                  conditions=conditions, cache=cache)
     y = _labels(index)
     known = np.isin(y, rec.classes_)
     if len(y) and not known.any():
@@ -445,7 +465,8 @@ def evaluate_model(model_path, data, *, threshold=None, labs=None, parts=None,
     out["no_threshold"] = accuracy(y, rec.classes_[P.argmax(1)])
     out["threshold"], out["acceptance"] = threshold_scores(y, P, rec.classes_, threshold)
     lengths = _run_lengths(np.asarray(index["sequence_id"]))
-    if kind == "cold" or (kind == "manifest" and (lengths > 1).any()):  # time order
+    if kind in ("cold", "idol") or (kind in ("manifest", "index")
+                                     and (lengths > 1).any()):  # time order
         H = rec.hmm_.predict_proba(P, lengths)
         out["temporal"] = accuracy(y, rec.classes_[H.argmax(1)])
         out["temporal_threshold"], out["temporal_acceptance"] = threshold_scores(
