@@ -569,23 +569,16 @@ def predict_frames(model_path, inputs, *, threshold=None, temporal=False):
     bad = {rec_["position"]: rec_["reason"] for rec_ in reader.skipped_}
     good = np.array([i for i in range(len(index)) if i not in bad], dtype=np.intp)
     classes = rec.classes_.tolist()
+    n_good = len(good)
     if svm:  # one decision a frame, no probabilities, nothing rejected
-        labels = rec.predict(X) if len(good) else []
-        row_of = {int(i): k for k, i in enumerate(good)}
-        for i, (src, mem) in enumerate(zip(index["source"], index["member"], strict=True)):
-            name = f"{src}::{mem}" if mem else str(src)
-            if i in bad:
-                yield {"frame": name, "probabilities": dict.fromkeys(classes),
-                       "decision": "skipped", "accepted": False, "error": bad[i]}
-            else:
-                yield {"frame": name, "probabilities": dict.fromkeys(classes),
-                       "decision": str(labels[row_of[i]]), "accepted": True}
-        return
-    P = rec.predict_proba(X) if len(good) else np.zeros((0, len(classes)))
-    if temporal and len(good):
-        P = rec.hmm_.predict_proba(P, _run_lengths(np.asarray(index["sequence_id"])[good]))
-    decisions = decide(P, rec.classes_, threshold=threshold,
-                       unknown_label=rec.unknown_label) if len(good) else []
+        decisions = rec.predict(X) if n_good else []
+    else:
+        P = rec.predict_proba(X) if n_good else np.zeros((0, len(classes)))
+        if temporal and n_good:
+            P = rec.hmm_.predict_proba(
+                P, _run_lengths(np.asarray(index["sequence_id"])[good]))
+        decisions = decide(P, rec.classes_, threshold=threshold,
+                           unknown_label=rec.unknown_label) if n_good else []
     row_of = {int(i): k for k, i in enumerate(good)}
     for i, (src, mem) in enumerate(zip(index["source"], index["member"], strict=True)):
         name = f"{src}::{mem}" if mem else str(src)
@@ -594,6 +587,10 @@ def predict_frames(model_path, inputs, *, threshold=None, temporal=False):
                    "decision": "skipped", "accepted": False, "error": bad[i]}
             continue
         k = row_of[i]
+        if svm:
+            yield {"frame": name, "probabilities": dict.fromkeys(classes),
+                   "decision": str(decisions[k]), "accepted": True}
+            continue
         yield {"frame": name,
                "probabilities": dict(zip(classes, map(float, P[k]), strict=True)),
                "decision": str(decisions[k]), "accepted": bool(P[k].max() >= threshold)}
