@@ -165,3 +165,26 @@ def test_train_and_evaluate_on_a_tinyfy_store(tiny_world, tmp_path):  # noqa: F8
         assert from_store[key] == pytest.approx(from_tree[key]), key
     result = runner.invoke(app, ["evaluate", str(model_path), str(store), "--lab", "x"])
     assert result.exit_code == 1 and "is a tiny-image store" in result.output
+
+
+def test_device_and_output_mistakes_fail_first(tiny_world, tmp_path):  # noqa: F811
+    for device, what in (("foo", "is not a torch device"), ("cuda", "no CUDA device")):
+        result = runner.invoke(app, ["train", str(tiny_world), "-o", str(tmp_path / "m.tp"),
+                                     "--backend", "torch", "--device", device])
+        assert result.exit_code == 1 and what in result.output, result.output
+    result = runner.invoke(app, ["train", str(tiny_world), "-o", str(tmp_path)])
+    assert result.exit_code == 1 and "it is a folder" in result.output
+
+
+def test_thresholds_from_python_and_warnings_in_one_line(capsys):
+    import numpy as np
+
+    from tinyplaces.cli._app import _warn_one_line
+    from tinyplaces.experiments.run import _check_threshold
+
+    _check_threshold(np.float32(0.5))
+    for bad in (True, "0.5", 1.5):
+        with pytest.raises(ValueError, match="--threshold"):
+            _check_threshold(bad)
+    _warn_one_line(UserWarning("first line\n  second   line"), UserWarning, "f.py", 1)
+    assert capsys.readouterr().err == "warning: first line second line\n"

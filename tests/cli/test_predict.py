@@ -153,3 +153,46 @@ def test_predict_needs_no_labels(model, tiny_world, tmp_path):  # noqa: F811
     assert load_inputs([str(plain)]).lengths().tolist() == [2, 2]  # one run a folder
     out = runner.invoke(app, ["predict", str(model), str(plain)])
     assert out.exit_code == 0 and len(out.output.splitlines()) == 5, out.output
+
+
+def test_predict_on_cold_as_downloaded_and_damaged_tars(model, tiny_world, tmp_path):  # noqa: F811
+    """A folder of sequence tars (COLD as downloaded) is read tar by tar; omni_cam images
+    beside std_cam are not frames of the run; a tar whose headers break off part-way warns
+    and records it instead of silently dropping the rest."""
+    import shutil
+    import tarfile
+
+    from tinyplaces.experiments.run import load_inputs
+
+    seq = tmp_path / "seq1_cloudy1"
+    shutil.copytree(tiny_world / "saarbruecken" / "seq1_cloudy1", seq)
+    (seq / "omni_cam").mkdir()
+    Image.new("L", (64, 64), 7).save(seq / "omni_cam" / "t1152292394.000000.jpeg")
+    lab = tmp_path / "download" / "cold-saarbruecken"
+    lab.mkdir(parents=True)
+    with tarfile.open(lab / "seq1_cloudy1.tar", "w") as tf:
+        tf.add(seq, arcname="seq1_cloudy1")
+    index = load_inputs([str(tmp_path / "download")])
+    assert index.lengths().tolist() == [40]       # std_cam only: one run of 40 frames
+    assert all("/std_cam/" in m for m in index["member"])
+    assert load_inputs([str(seq)]).lengths().tolist() == [40]
+    out = runner.invoke(app, ["predict", str(model), str(tmp_path / "download")])
+    assert out.exit_code == 0 and len(out.output.splitlines()) == 41, out.output
+
+    data = bytearray((lab / "seq1_cloudy1.tar").read_bytes())
+    start = 512 * 30                              # inside the member headers, past a few
+    data[start:start + 512] = b"\xff" * 512
+    damaged = tmp_path / "damaged.tar"
+    damaged.write_bytes(bytes(data))
+    with pytest.warns(UserWarning, match="skipped the rest of"):
+        index = load_inputs([str(damaged)])
+    assert 0 < len(index) < 40 and index.skipped and index.skipped[0]["reason"]
+
+
+def test_frames_without_timestamps_sort_as_numbers(tmp_path):
+    from tinyplaces.experiments.run import load_inputs
+
+    for i in (10, 2, 1):
+        Image.new("L", (64, 48), i).save(tmp_path / f"frame_{i}.png")
+    names = [s.rsplit("/", 1)[1] for s in load_inputs([str(tmp_path)])["source"]]
+    assert names == ["frame_1.png", "frame_2.png", "frame_10.png"]

@@ -31,7 +31,28 @@ def fail(message: str, code: int = 1):
 
 def _warn_one_line(message, category, filename, lineno, file=None, line=None):
     """Warnings on the command line: ``warning: message``, one line, no source path."""
-    typer.echo(f"warning: {message}", err=True)
+    typer.echo(f"warning: {' '.join(str(message).split())}", err=True)
+
+
+def check_device(device, backend):
+    """Fail at once, in one line, on a torch device that cannot be used here."""
+    if device == "cpu":
+        return
+    if backend not in ("torch", "auto"):
+        raise ValueError(f"--device {device} needs --backend torch.")
+    try:
+        import torch
+    except ImportError:
+        raise ValueError(f"--device {device} needs PyTorch: pip install "
+                         "'tinyplaces[torch]'.") from None
+    try:
+        dev = torch.device(device)
+    except RuntimeError as exc:
+        raise ValueError(f"--device {device!r} is not a torch device: "
+                         f"{' '.join(str(exc).split())}") from None
+    if dev.type == "cuda" and not torch.cuda.is_available():
+        raise ValueError(f"--device {device}: no CUDA device is available on this "
+                         "machine.")
 
 
 def command(*args, **kwargs):

@@ -5,7 +5,7 @@ from typing import Annotated
 
 import typer
 
-from tinyplaces.cli._app import command
+from tinyplaces.cli._app import check_device, command
 
 
 def _pct(v):
@@ -35,6 +35,7 @@ def reproduce(
 
     if backend not in ("auto", "numpy", "torch"):
         raise ValueError(f"--backend must be auto, numpy or torch; got {backend!r}.")
+    check_device(device, backend)
     check_sources(cold, folder, out)  # a wrong path fails before the progress bar starts
     with Progress(TextColumn("{task.description}"), BarColumn(), TimeElapsedColumn(),
                   console=Console(stderr=True), transient=True) as bar:

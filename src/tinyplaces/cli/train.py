@@ -5,7 +5,7 @@ from typing import Annotated
 
 import typer
 
-from tinyplaces.cli._app import command
+from tinyplaces.cli._app import check_device, command
 
 
 @command()
@@ -38,8 +38,7 @@ def train(
 
     if backend not in ("numpy", "torch"):
         raise ValueError(f"--backend must be numpy or torch; got {backend!r}.")
-    if device != "cpu" and backend != "torch":
-        raise ValueError(f"--device {device} needs --backend torch.")
+    check_device(device, backend)
     if max_frames is not None and max_frames < 2:
         raise ValueError(f"--max-frames must be at least 2; got {max_frames}.")
     try:

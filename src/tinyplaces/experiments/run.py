@@ -13,6 +13,7 @@ Reference: A. Hasasneh, E. Frenoux, P. Tarroux, ICINCO 2012.
 
 import hashlib
 import io
+import numbers
 import os
 import platform
 import tarfile
@@ -376,6 +377,9 @@ def train_model(data, model_path, *, labs=None, parts=None, sequences=None, cond
     from tinyplaces.recognition.recognizer import PlaceRecognizer
 
     t0 = time.perf_counter()
+    if Path(model_path).expanduser().is_dir():
+        raise IsADirectoryError(f"Cannot save the model to {model_path}: it is a folder; "
+                                "give a file name, e.g. places.safetensors.")
     folder = Path(model_path).expanduser().parent
     if not folder.is_dir():  # say so now, not after training
         raise FileNotFoundError(f"Cannot save the model to {model_path}: the folder "
@@ -418,8 +422,9 @@ def _run_lengths(values):
 
 
 def _check_threshold(threshold):
-    if threshold is not None and not (isinstance(threshold, (int, float))
-                                      and 0.0 <= threshold <= 1.0):
+    if threshold is not None and (isinstance(threshold, bool)
+                                  or not isinstance(threshold, numbers.Real)
+                                  or not 0.0 <= threshold <= 1.0):
         raise ValueError(f"--threshold must be a probability in [0, 1]; got {threshold!r}.")
 
 
@@ -476,20 +481,57 @@ def evaluate_model(model_path, data, *, threshold=None, labs=None, parts=None,
 
 
 def _time_key(name):
-    """Sort key of a frame name: COLD/IDOL timestamp when the name has one, then the name."""
+    """Sort key of a frame name: the COLD/IDOL timestamp when the name has one, else the
+    name with its digit runs compared as numbers (frame_2 before frame_10)."""
+    import re
+
     from tinyplaces.datasets._names import parse_frame_name
 
     parsed = parse_frame_name(name)
-    return (0, parsed["timestamp"], name) if parsed is not None else (1, 0.0, name)
+    if parsed is not None:
+        return (0, parsed["timestamp"], ())
+    return (1, 0.0, tuple((0, int(t), "") if t.isdigit() else (1, 0, t)
+                          for t in re.split(r"(\d+)", name)))
 
 
 def _sequences_of(names):
     """Group frame names (file paths or tar members) by their folder, each group in time
-    order: a COLD ``std_cam/`` folder is one run. Returns [(folder, [names...]), ...]."""
+    order: a COLD ``std_cam/`` folder is one run. Where a folder has a ``std_cam/``
+    sub-folder (a COLD sequence), only the perspective camera's frames are taken: the
+    omnidirectional ``omni_cam/`` images beside them are another camera, not frames of
+    the run. Returns [(folder, [names...]), ...]."""
     groups = {}
     for name in names:
         groups.setdefault(name.rsplit("/", 1)[0] if "/" in name else "", []).append(name)
-    return [(folder, sorted(group, key=_time_key)) for folder, group in sorted(groups.items())]
+    cold = {f.rsplit("/", 1)[0] for f in groups if f.rsplit("/", 1)[-1] == "std_cam"}
+    return [(folder, sorted(group, key=_time_key)) for folder, group in sorted(groups.items())
+            if not (folder.rsplit("/", 1)[-1] != "std_cam" and "/" in folder
+                    and folder.rsplit("/", 1)[0] in cold)]
+
+
+def _tar_frames(p, is_image, kinds):
+    """The FrameIndex parts of one tar of images: one sequence per member folder. A tar
+    whose headers break off part-way warns and records what could not be read."""
+    from tinyplaces.datasets import FrameIndex
+    from tinyplaces.datasets._sources import FrameSkippedWarning, scan_tar
+
+    tar = scan_tar(p)  # raises ValueError naming the file when it cannot be read at all
+    members = [m for m in tar.members if is_image(m)]
+    members += [m for m in sorted(tar.truncated) if is_image(m)]  # skipped, recorded
+    skipped = []
+    if tar.error:
+        skipped.append({"source": str(p), "member": "", "reason": tar.error})
+        warnings.warn(f"skipped the rest of {p}: {tar.error}", FrameSkippedWarning,
+                      stacklevel=3)
+    if not members:
+        raise ValueError(f"{p} holds no image files ({kinds})"
+                         + (f": {tar.error}." if tar.error else "."))
+    parts = [FrameIndex({"source": [str(p)] * len(group), "member": group,
+                         "sequence_id": [f"{p}::{folder}"] * len(group)})
+             for folder, group in _sequences_of(members)]
+    if skipped:
+        parts[-1] = FrameIndex(parts[-1].to_dict(), skipped=skipped)
+    return parts
 
 
 def load_inputs(inputs):
@@ -499,10 +541,11 @@ def load_inputs(inputs):
     missing from, a ``places.lst`` is dropped. Each folder that holds images (a COLD
     ``std_cam/`` folder, say) and each folder inside a tar is one sequence for the
     temporal filter, its frames in time order (the COLD/IDOL timestamp in the name, else
-    the name); a run of image files given one by one is one sequence in the order given.
+    the name, numbers compared as numbers); tars inside a folder (COLD as downloaded) are
+    read like tars given directly; a run of image files given one by one is one sequence
+    in the order given. In a COLD sequence only ``std_cam/`` frames are taken.
     """
     from tinyplaces.datasets import FrameIndex, concat_indexes
-    from tinyplaces.datasets._sources import scan_tar
     from tinyplaces.datasets.folders import IMAGE_EXTENSIONS
 
     def is_image(name):
@@ -521,24 +564,24 @@ def load_inputs(inputs):
             continue
         run += 1
         if p.is_dir():
-            files = [f.as_posix() for f in p.rglob("*") if f.is_file() and is_image(f.name)]
-            if not files:
-                raise ValueError(f"{p} holds no image files ({kinds}).")
+            files, tars = [], []
+            for f in p.rglob("*"):
+                if f.is_file() and is_image(f.name):
+                    files.append(f.as_posix())
+                elif f.is_file() and f.suffix.lower() == ".tar" and tarfile.is_tarfile(f):
+                    tars.append(f)
+            if not files and not tars:
+                raise ValueError(f"{p} holds no image files ({kinds}) and no tars of them.")
             for folder, group in _sequences_of(files):
                 parts.append(FrameIndex({"source": group,
                                          "sequence_id": [folder] * len(group)}))
+            for t in sorted(tars):
+                parts += _tar_frames(t, is_image, kinds)
             continue
         if not tarfile.is_tarfile(p):
             raise ValueError(f"{p} is neither an image file ({kinds}), a folder, nor a tar "
                              f"of images.")
-        tar = scan_tar(p)  # raises ValueError naming the file when it cannot be read
-        members = [m for m in tar.members if is_image(m)]
-        members += [m for m in sorted(tar.truncated) if is_image(m)]  # skipped, recorded
-        if not members:
-            raise ValueError(f"{p} holds no image files ({kinds}).")
-        for folder, group in _sequences_of(members):
-            parts.append(FrameIndex({"source": [str(p)] * len(group), "member": group,
-                                     "sequence_id": [f"{p}::{folder}"] * len(group)}))
+        parts += _tar_frames(p, is_image, kinds)
     return concat_indexes(parts)
 
 

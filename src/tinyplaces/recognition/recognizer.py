@@ -84,8 +84,10 @@ def make_head(head="softmax", *, C=None, max_iter=1000, random_state=None):
 def _lengths_of(X, lengths):
     """``lengths`` as given, else a FrameIndex's runs of ``sequence_id`` (so that no
     transition is counted, and the filter never runs, across two runs), else None."""
-    if lengths is None and hasattr(X, "lengths") and hasattr(X, "sequence_ids"):
-        return X.lengths()
+    if lengths is None:
+        index = getattr(X, "index", X)  # a TinyStore carries its FrameIndex
+        if hasattr(index, "lengths") and hasattr(index, "sequence_ids"):
+            return index.lengths()
     return lengths
 
 
