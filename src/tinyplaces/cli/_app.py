@@ -8,6 +8,8 @@ and exit status 1, never a traceback.
 import functools
 import sys
 import warnings
+from pathlib import Path
+from typing import Annotated
 
 import typer
 
@@ -27,6 +29,29 @@ def fail(message: str, code: int = 1):
     """Print ``error: message`` on stderr and exit with ``code``."""
     typer.echo(f"error: {message}", err=True)
     raise typer.Exit(code)
+
+
+# The data a command reads, and the COLD runs it keeps (load_cold's selections): shared
+# by train and evaluate.
+DataArgument = Annotated[Path, typer.Argument(
+    help="COLD tree or tar, image folder with one folder per room (its train/ or eval/ "
+         "when it has both), CSV manifest, or tinyfy store.")]
+LabOption = Annotated[list[str] | None, typer.Option(
+    "--lab", help="Only this COLD lab (repeatable).")]
+PartOption = Annotated[list[str] | None, typer.Option(
+    "--part", help="Only this part, A or B (repeatable).")]
+SequenceOption = Annotated[list[str] | None, typer.Option(
+    "--sequence", help="Only this run, e.g. seq1_night2, or path number 1..4 (repeatable).")]
+ConditionOption = Annotated[list[str] | None, typer.Option(
+    "--condition", help="cloudy, night, sunny, or one run: night2 (repeatable).")]
+
+
+def cold_selection(lab, part, sequence, condition):
+    """The options above as ``load_cold`` keywords (None: no selection)."""
+    return {"labs": lab or None, "parts": part or None,
+            "sequences": [int(s) if s.isdigit() else s for s in sequence] if sequence
+            else None,
+            "conditions": condition or None}
 
 
 def _warn_one_line(message, category, filename, lineno, file=None, line=None):

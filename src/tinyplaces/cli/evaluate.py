@@ -6,23 +6,27 @@ from typing import Annotated
 
 import typer
 
-from tinyplaces.cli._app import command
+from tinyplaces.cli._app import (
+    ConditionOption,
+    DataArgument,
+    LabOption,
+    PartOption,
+    SequenceOption,
+    cold_selection,
+    command,
+)
 
 
 @command()
 def evaluate(
     model: Annotated[Path, typer.Argument(help="A model saved by tinyplaces train.")],
-    data: Annotated[Path, typer.Argument(help="Labelled COLD tree/tar or image folder.")],
+    data: DataArgument,
     threshold: Annotated[float | None, typer.Option(
         "--threshold", help="Confidence threshold (default: the model's, 0.55).")] = None,
-    lab: Annotated[list[str] | None, typer.Option(
-        "--lab", help="Only this COLD lab (repeatable).")] = None,
-    part: Annotated[list[str] | None, typer.Option(
-        "--part", help="Only this part, A or B (repeatable).")] = None,
-    sequence: Annotated[list[str] | None, typer.Option(
-        "--sequence", help="Only this run, e.g. seq1_night2 (repeatable).")] = None,
-    condition: Annotated[list[str] | None, typer.Option(
-        "--condition", help="cloudy, night, sunny (or one run: night2).")] = None,
+    lab: LabOption = None,
+    part: PartOption = None,
+    sequence: SequenceOption = None,
+    condition: ConditionOption = None,
     as_json: Annotated[bool, typer.Option("--json", help="Print JSON.")] = False,
 ):
     """Evaluate MODEL on DATA (its eval/ when it has train/ and eval/).
@@ -32,9 +36,8 @@ def evaluate(
     """
     from tinyplaces.experiments.run import evaluate_model
 
-    seqs = [int(s) if s.isdigit() else s for s in sequence] if sequence else None
-    out = evaluate_model(model, data, threshold=threshold, labs=lab or None,
-                         parts=part or None, sequences=seqs, conditions=condition or None)
+    out = evaluate_model(model, data, threshold=threshold,
+                         **cold_selection(lab, part, sequence, condition))
     if as_json:
         typer.echo(json.dumps(out))  # unmeasurable rates are null, never NaN
         return

@@ -5,20 +5,26 @@ from typing import Annotated
 
 import typer
 
-from tinyplaces.cli._app import check_device, command
+from tinyplaces.cli._app import (
+    ConditionOption,
+    DataArgument,
+    LabOption,
+    PartOption,
+    SequenceOption,
+    check_device,
+    cold_selection,
+    command,
+)
 
 
 @command()
 def train(
-    data: Annotated[Path, typer.Argument(
-        help="COLD tree/tar, or image folder with one folder per room (its train/ if any).")],
+    data: DataArgument,
     output: Annotated[Path, typer.Option("--output", "-o", help="Where to save the model.")],
-    lab: Annotated[list[str] | None, typer.Option("--lab", help="COLD labs to keep.")] = None,
-    part: Annotated[list[str] | None, typer.Option("--part", help="COLD parts: A, B.")] = None,
-    sequence: Annotated[list[str] | None, typer.Option(
-        "--sequence", help="COLD sequences (seq1_cloudy1) or path numbers (1..4).")] = None,
-    condition: Annotated[list[str] | None, typer.Option(
-        "--condition", help="cloudy, night, sunny (or one run: night2).")] = None,
+    lab: LabOption = None,
+    part: PartOption = None,
+    sequence: SequenceOption = None,
+    condition: ConditionOption = None,
     head: Annotated[str, typer.Option("--head", help="softmax or svm.")] = "softmax",
     hidden: Annotated[str, typer.Option("--hidden", help="DBN layer sizes.")] = "256,128",
     n_iter: Annotated[int, typer.Option("--n-iter", help="DBN epochs per layer.")] = 100,
@@ -46,9 +52,8 @@ def train(
     except ValueError:
         raise ValueError(f"--hidden must be comma-separated integers like 256,128; got "
                          f"{hidden!r}.") from None
-    seqs = [int(s) if s.isdigit() else s for s in sequence] if sequence else None
-    info = train_model(data, output, labs=lab or None, parts=part or None, sequences=seqs,
-                       conditions=condition or None, head=head, hidden_layer_sizes=sizes,
+    info = train_model(data, output, **cold_selection(lab, part, sequence, condition),
+                       head=head, hidden_layer_sizes=sizes,
                        n_iter=n_iter, C=c, max_frames=max_frames, backend=backend,
                        device=device, random_state=seed)
     typer.echo(f"saved {info['model']}: {info['n_frames']} frames, rooms "
