@@ -168,7 +168,11 @@ def test_train_and_evaluate_on_a_tinyfy_store(tiny_world, tmp_path):  # noqa: F8
 
 
 def test_device_and_output_mistakes_fail_first(tiny_world, tmp_path):  # noqa: F811
-    for device, what in (("foo", "is not a torch device"), ("cuda", "no CUDA device")):
+    torch = pytest.importorskip("torch")
+    cases = [("foo", "is not a torch device")]
+    if not torch.cuda.is_available():  # on a GPU machine "cuda" is no mistake
+        cases.append(("cuda", "no CUDA device"))
+    for device, what in cases:
         result = runner.invoke(app, ["train", str(tiny_world), "-o", str(tmp_path / "m.tp"),
                                      "--backend", "torch", "--device", device])
         assert result.exit_code == 1 and what in result.output, result.output

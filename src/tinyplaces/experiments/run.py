@@ -16,6 +16,7 @@ import io
 import numbers
 import os
 import platform
+import re
 import tarfile
 import time
 import warnings
@@ -58,6 +59,13 @@ def simulated_world(quick=False, random_state=0, cache=None):
     return Path(simulate(root, random_state=random_state, **settings))
 
 
+def _refuse_selections(path, what, hint, *selections):
+    """COLD run selections make no sense for a manifest or a store: say so."""
+    if any(v is not None for v in selections):
+        raise ValueError(f"{path} is {what}: --lab, --part, --sequence and --condition "
+                         f"select COLD runs; {hint}.")
+
+
 def load_data(path, *, labs=None, parts=None, sequences=None, conditions=None):
     """A FrameIndex for a data path: a COLD tree or tar (real or simulated), or an image
     folder with one sub-folder per room."""
@@ -69,10 +77,8 @@ def load_data(path, *, labs=None, parts=None, sequences=None, conditions=None):
     if path.is_file() and path.suffix.lower() == ".csv":
         from tinyplaces.datasets import load_manifest
 
-        if any(v is not None for v in (labs, parts, sequences, conditions)):
-            raise ValueError(f"{path} is a manifest: --lab, --part, --sequence and "
-                             "--condition select COLD runs; list the frames you want in "
-                             "the manifest instead.")
+        _refuse_selections(path, "a manifest", "list the frames you want in it instead",
+                           labs, parts, sequences, conditions)
         return load_manifest(path), "manifest"
     if path.is_file() and not tarfile.is_tarfile(path):
         raise ValueError(f"{path} is not a data set: expected a COLD tree or tar, an image "
@@ -99,10 +105,8 @@ def load_tiny(path, *, labs=None, parts=None, sequences=None, conditions=None, c
     if (path / "provenance.json").is_file():
         from tinyplaces.preprocessing import open_store
 
-        if any(v is not None for v in (labs, parts, sequences, conditions)):
-            raise ValueError(f"{path} is a tiny-image store: --lab, --part, --sequence and "
-                             "--condition select COLD runs; tinyfy the runs you want, or "
-                             "give the COLD tree.")
+        _refuse_selections(path, "a tiny-image store", "tinyfy the runs you want, or give "
+                           "the COLD tree", labs, parts, sequences, conditions)
         store = open_store(path)
         index = store.index
         kind = store.provenance.get("layout") or "index"  # cold, idol, folder, manifest
@@ -465,17 +469,17 @@ def evaluate_model(model_path, data, *, threshold=None, labs=None, parts=None,
            "n_skipped": len(index.skipped), "rooms_unknown_to_model": strangers}
     if rec.head == "svm":
         out["no_threshold"] = accuracy(y, rec.predict(tiny))
-        return out
-    P = rec.predict_proba(tiny)
-    out["no_threshold"] = accuracy(y, rec.classes_[P.argmax(1)])
-    out["threshold"], out["acceptance"] = threshold_scores(y, P, rec.classes_, threshold)
-    lengths = _run_lengths(np.asarray(index["sequence_id"]))
-    if kind in ("cold", "idol") or (kind in ("manifest", "index")
-                                     and (lengths > 1).any()):  # time order
-        H = rec.hmm_.predict_proba(P, lengths)
-        out["temporal"] = accuracy(y, rec.classes_[H.argmax(1)])
-        out["temporal_threshold"], out["temporal_acceptance"] = threshold_scores(
-            y, H, rec.classes_, threshold)
+    else:
+        P = rec.predict_proba(tiny)
+        out["no_threshold"] = accuracy(y, rec.classes_[P.argmax(1)])
+        out["threshold"], out["acceptance"] = threshold_scores(y, P, rec.classes_, threshold)
+        lengths = _run_lengths(np.asarray(index["sequence_id"]))
+        if kind in ("cold", "idol") or (kind in ("manifest", "index")
+                                         and (lengths > 1).any()):  # time order
+            H = rec.hmm_.predict_proba(P, lengths)
+            out["temporal"] = accuracy(y, rec.classes_[H.argmax(1)])
+            out["temporal_threshold"], out["temporal_acceptance"] = threshold_scores(
+                y, H, rec.classes_, threshold)
     return {k: None if isinstance(v, float) and not np.isfinite(v) else v
             for k, v in out.items()}
 
@@ -483,8 +487,6 @@ def evaluate_model(model_path, data, *, threshold=None, labs=None, parts=None,
 def _time_key(name):
     """Sort key of a frame name: the COLD/IDOL timestamp when the name has one, else the
     name with its digit runs compared as numbers (frame_2 before frame_10)."""
-    import re
-
     from tinyplaces.datasets._names import parse_frame_name
 
     parsed = parse_frame_name(name)
@@ -502,11 +504,10 @@ def _sequences_of(names):
     the run. Returns [(folder, [names...]), ...]."""
     groups = {}
     for name in names:
-        groups.setdefault(name.rsplit("/", 1)[0] if "/" in name else "", []).append(name)
-    cold = {f.rsplit("/", 1)[0] for f in groups if f.rsplit("/", 1)[-1] == "std_cam"}
+        groups.setdefault(os.path.dirname(name), []).append(name)
+    runs = {os.path.dirname(f) for f in groups if os.path.basename(f) == "std_cam"}
     return [(folder, sorted(group, key=_time_key)) for folder, group in sorted(groups.items())
-            if not (folder.rsplit("/", 1)[-1] != "std_cam" and "/" in folder
-                    and folder.rsplit("/", 1)[0] in cold)]
+            if os.path.basename(folder) == "std_cam" or os.path.dirname(folder) not in runs]
 
 
 def _tar_frames(p, is_image, kinds):
