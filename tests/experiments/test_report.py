@@ -43,6 +43,9 @@ def test_report_files_are_written(protocol_run, tmp_path):
             assert im.format == "PNG" and min(im.info["dpi"]) >= 150, name
     text = (tmp_path / "report.md").read_text()
     assert "SIMULATED" in text and "not available" not in text
+    loc = results["dbn"]["locality"]
+    assert loc["n_filters"] == artifacts["filters"].shape[0]
+    assert f"median spread {loc['median_spread']:.1f} px" in text
     back = json.loads((tmp_path / "results.json").read_text())
     paper = paper_table1()
     for cell in back["table1"]:   # the paper's values recorded under each cell

@@ -40,6 +40,7 @@ from sklearn.preprocessing import StandardScaler
 from tinyplaces._progress import report
 from tinyplaces.datasets import run_lengths
 from tinyplaces.exceptions import InputError
+from tinyplaces.experiments.alphabet import locality_summary
 from tinyplaces.recognition.decision import (
     DEFAULT_THRESHOLD,
     accuracy,
@@ -252,8 +253,10 @@ def run_protocol(tiny, labels, cells, *, sequence_ids=None, temporal=True,
     -------
     results : dict
         JSON-able: ``table1`` (one entry per cell), ``coverage``, ``summary`` (see
-        :func:`summarize`), ``timings``, ``dbn``. The caller adds ``data``, ``config``,
-        ``seeds`` and ``versions``.
+        :func:`summarize`), ``timings``, ``dbn`` (with ``locality``: the first layer's
+        median filter spread beside random filters', see
+        :func:`tinyplaces.experiments.alphabet.locality_summary`). The caller adds
+        ``data``, ``config``, ``seeds`` and ``versions``.
     artifacts : dict
         ``filters`` (first-layer weights, (n_hidden, 768)), ``recognizer`` (the feature
         part, fitted) and ``predictions``: per cell, ``rows`` (test rows, (m,)),
@@ -357,12 +360,14 @@ def run_protocol(tiny, labels, cells, *, sequence_ids=None, temporal=True,
     curve = curve_from_confidence(np.concatenate(conf_all), np.concatenate(correct_all))
     keep = np.unique(np.linspace(0, len(curve["thresholds"]) - 1, 400).round().astype(int))
     curve = {k: v[keep].tolist() for k, v in curve.items()}
+    filters = _first_layer(rec)
     return ({"table1": table, "coverage": curve, "summary": summarize(table),
              "timings": timings,
              "dbn": {"n_training_frames": int(len(train_rows)),
                      "hidden_layer_sizes": [int(h) for h in hidden_layer_sizes],
-                     "n_iter": int(n_iter)}},
-            {"filters": _first_layer(rec), "recognizer": rec, "predictions": predictions})
+                     "n_iter": int(n_iter),
+                     "locality": None if filters is None else locality_summary(filters)}},
+            {"filters": filters, "recognizer": rec, "predictions": predictions})
 
 
 def _condition_means(per_condition):

@@ -133,11 +133,13 @@ def render_markdown(results):
         f"- DBN features vs whitened pixels (same softmax): "
         f"{_signed(s['dbn_minus_pixels'])} points — the DBN "
         f"{_compare(s['dbn_minus_pixels'])} the pixel baseline here.",
+        *_locality_lines(results.get("dbn", {}).get("locality")),
         "",
         "## Figures",
         "",
         "Figure 1: frames and their 32x24 tiny images, per lab and room. Figure 2: "
-        "first-layer DBN features. Figures 3 and 4: accuracy per cell and test "
+        "first-layer DBN features, the most and the least localized. Figures 3 and 4: "
+        "accuracy per cell and test "
         f"illumination, without threshold and with threshold {thr:g}. Then the "
         "accuracy-coverage curve and the confusion matrices.",
         "",
@@ -352,6 +354,16 @@ def _visit_vote_lines(summary):
             "must find the visits itself, online."]
 
 
+def _locality_lines(loc):
+    """The alphabet's locality: median first-layer spread against random filters'."""
+    if not loc:
+        return []
+    verdict = "localized" if loc["ratio_to_random"] <= 0.5 else "not localized"
+    return [f"- First-layer features: median spread {loc['median_spread']:.1f} px against "
+            f"{loc['random_median_spread']:.1f} px for Gaussian random filters (ratio "
+            f"{loc['ratio_to_random']:.2f}; target <= 0.5: {verdict})."]
+
+
 def _coverage_lines(curve, keep=(0.75, 0.80)):
     """What the pooled accuracy-coverage curve gives at the paper's acceptance rates."""
     if not curve or not curve.get("coverage"):
@@ -424,20 +436,34 @@ def plot_samples(samples, path):
 
 
 def figure_filters(components, n_show=100):
-    """Figure 2: first-layer features (rows of ``components``, (n_hidden, 768)) as 32x24."""
-    W = np.asarray(components)[:n_show]
-    n = len(W)
+    """Figure 2: first-layer features (rows of ``components``, (n_hidden, 768)) as 32x24,
+    sorted by spatial spread (:func:`tinyplaces.experiments.alphabet.filter_spread`):
+    the ``n_show // 2`` most localized, then the least localized, each titled with its
+    spread in pixels."""
+    from tinyplaces.experiments.alphabet import filter_spread, random_filter_spread
+
+    W = np.asarray(components)
+    spread = filter_spread(W)
+    order = np.argsort(np.where(np.isfinite(spread), spread, np.inf), kind="stable")
+    if len(order) > n_show:
+        order = np.r_[order[:n_show // 2], order[len(order) - (n_show - n_show // 2):]]
+    n = len(order)
     cols = int(math.ceil(math.sqrt(n)))
     rows = int(math.ceil(n / cols))
-    fig = _new_figure(figsize=(max(cols * 0.75, 5.0), rows * 0.6 + 0.7))
+    fig = _new_figure(figsize=(max(cols * 0.75, 5.0), rows * 0.72 + 0.8))
     axes = fig.subplots(rows, cols, squeeze=False)
     for ax in axes.ravel():
         ax.axis("off")
-    for i, w in enumerate(W):
-        lim = np.abs(w).max() or 1.0
-        axes.ravel()[i].imshow(w.reshape(24, 32), cmap="gray", vmin=-lim, vmax=lim)
-    fig.suptitle(f"Figure 2. First-layer DBN features ({n} of {len(components)}), 32x24\n"
-                 "grey = 0; each scaled to its own largest weight", fontsize=9)
+    for ax, i in zip(axes.ravel(), order, strict=False):
+        lim = np.abs(W[i]).max() or 1.0
+        ax.imshow(W[i].reshape(24, 32), cmap="gray", vmin=-lim, vmax=lim)
+        ax.set_title(f"{spread[i]:.1f}", fontsize=6, pad=1)
+    which = (f"the {n_show // 2} most and {n - n_show // 2} least localized of {len(W)}"
+             if n < len(W) else f"all {len(W)}, most localized first")
+    fig.suptitle(f"Figure 2. First-layer DBN features, 32x24: {which}\nspread in px above "
+                 f"each (median {np.nanmedian(spread):.1f}; Gaussian random filters "
+                 f"{random_filter_spread():.1f}); grey = 0, each scaled to its largest "
+                 "weight", fontsize=8)
     return fig
 
 
