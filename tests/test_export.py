@@ -126,3 +126,43 @@ def test_export_command(tmp_path):
     result = CliRunner().invoke(app, ["export", str(tmp_path / "none.tp"), "-o",
                                       str(tmp_path / "x.onnx")])
     assert result.exit_code == 1 and result.output.startswith("error:")
+
+
+def _readme_snippet():
+    """The Python block of README.md that follows the ``onnx-snippet`` marker."""
+    text = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    after = text.split("<!-- onnx-snippet", 1)[1]
+    return after.split("```python\n", 1)[1].split("```", 1)[0]
+
+
+@pytest.mark.parametrize("size", [(640, 480), (500, 375), (600, 400), (300, 420)])
+def test_readme_robot_snippet_gives_the_recognizers_decision(tmp_path, monkeypatch, size):
+    """The README's few lines (NumPy, Pillow, ONNX Runtime only) make tinyplaces' tiny
+    image of the full decode within one gray level from a JPEG of any shape (and of the
+    reduced-scale decode where its cells fall on JPEG blocks, as at 640x480), and give
+    the recognizer's probabilities and decision on it."""
+    from PIL import Image
+
+    from tinyplaces.preprocessing.tiny import tiny_image
+
+    X, y = _rooms_tiny()
+    rec = PlaceRecognizer(hidden_layer_sizes=(32, 16), n_iter=5, random_state=0,
+                          whitening_params=UNIT).fit(X, y)
+    to_onnx(rec, tmp_path / "places.onnx")
+    w, h = size
+    scene = np.kron(X[7].reshape(24, 32), np.ones((20, 20)))         # a room-0 scene
+    scene = np.asarray(Image.fromarray((scene * 255).astype(np.uint8)).resize((w, h)))
+    Image.fromarray(scene).convert("RGB").save(tmp_path / "frame.jpeg", quality=95)
+
+    monkeypatch.chdir(tmp_path)
+    namespace = {}
+    exec(compile(_readme_snippet(), "README.md", "exec"), namespace)  # noqa: S102
+    tiny = namespace["tiny_image"]("frame.jpeg")
+    full = tiny_image(tmp_path / "frame.jpeg", fast=False).reshape(1, 768) / 255
+    assert np.abs(tiny - full).max() <= 1 / 255 + 1e-6
+    if size == (640, 480):
+        fast = tiny_image(tmp_path / "frame.jpeg").reshape(1, 768) / 255
+        assert np.abs(tiny - fast).max() <= 1 / 255 + 1e-6
+    np.testing.assert_allclose(namespace["p"], rec.predict_proba(tiny)[0], atol=TOL, rtol=0)
+    assert namespace["place"] == rec.predict(tiny)[0]
+    assert namespace["rooms"] == list(rec.classes_)
