@@ -1,16 +1,16 @@
 """tinyplaces reproduce: the paper's Table 1 and Figures 1-4 (plus the HMM filter) in one go."""
 
+import functools
 from pathlib import Path
 from typing import Annotated
 
 import typer
 
+from tinyplaces._format import pct
 from tinyplaces.cli._app import check_device, command, showing_progress
 from tinyplaces.exceptions import InputError
 
-
-def _pct(v):
-    return "n/a" if v is None else f"{100 * v:.1f}%"
+_pct = functools.partial(pct, unit="%", missing="n/a")
 
 
 @command()

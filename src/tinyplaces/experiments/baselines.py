@@ -211,11 +211,11 @@ def _pca_rbf_svm(random_state, quick, n_train):
 def _linear_svm_on(descriptor, random_state):
     from sklearn.pipeline import make_pipeline
     from sklearn.preprocessing import StandardScaler
-    from sklearn.svm import LinearSVC
+
+    from tinyplaces.recognition.recognizer import make_head
 
     return make_pipeline(descriptor, StandardScaler(),
-                         LinearSVC(C=0.001, intercept_scaling=100.0, max_iter=5000,
-                                   random_state=random_state))
+                         make_head("svm", max_iter=5000, random_state=random_state))
 
 
 def _hog_linear_svm(random_state, quick, n_train):

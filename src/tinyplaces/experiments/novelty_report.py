@@ -10,9 +10,12 @@ section "Knowing when it does not know" and its two figures. Nothing is computed
                                          section appended to report.md
 """
 
+import functools
 from pathlib import Path
 
 import numpy as np
+
+from tinyplaces._format import pct
 
 __all__ = ["figure_novelty", "figure_reliability", "novelty_lines", "render_novelty"]
 
@@ -23,8 +26,7 @@ TARGETS = {"fault": 0.99, "false_novel": 0.05, "auroc": 0.80, "auroc_gain": 0.05
            "ece": 0.05}
 
 
-def _pct(v, digits=1):
-    return "n/a" if v is None or not np.isfinite(v) else f"{100 * v:.{digits}f} %"
+_pct = functools.partial(pct, unit=" %", missing="n/a")
 
 
 def _num(v, digits=3):

@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
+from tinyplaces._format import pct
 from tinyplaces._progress import report
 from tinyplaces.experiments._figures import add_room_legend as _add_room_legend
 from tinyplaces.experiments._figures import new_figure as _new_figure
@@ -60,8 +61,7 @@ def write_results(results, path):
     Path(path).write_text(json.dumps(clean(results), indent=1) + "\n")
 
 
-def _pct(v):
-    return "–" if v is None or (isinstance(v, float) and math.isnan(v)) else f"{100 * v:.1f}"
+_pct = pct
 
 
 def _range(key):

@@ -15,11 +15,13 @@ A room has one colour in every figure (:func:`room_colors`). Figures are matplot
 Figures (no pyplot); :func:`plot_runs` saves them at 200 dpi.
 """
 
+import functools
 import re
 from pathlib import Path
 
 import numpy as np
 
+from tinyplaces._format import pct
 from tinyplaces._progress import report
 from tinyplaces.exceptions import InputError
 from tinyplaces.experiments._figures import new_figure, room_name, save
@@ -82,8 +84,7 @@ def _legend_handles(names, colors):
                   label=room_name(r)) for r in _ordered(names, colors)]
 
 
-def _pct(v):
-    return "–" if v is None or not np.isfinite(v) else f"{100 * v:.1f} %"
+_pct = functools.partial(pct, unit=" %")
 
 
 def _title(run, model):
