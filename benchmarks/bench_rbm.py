@@ -6,13 +6,26 @@ bare time of the five GEMMs one epoch needs (the limit: 3 forward products and t
 gradient products, here at batch 100), with NumPy's BLAS (the target's reference) and
 with torch's. Each figure is the best of ``--repeats`` interleaved rounds of
 ``--epochs`` epochs, since this machine is shared and noisy. Prints seconds per epoch and
-ratios, and writes them as JSON. Asserts nothing.
+each ratio beside its target, with the load average, and writes them as JSON. Asserts
+nothing.
 
-    python benchmarks/bench_rbm.py [--rows 20000] [--epochs 3] [--repeats 3] [--out F]
+"Bare products" are the matrix products of an epoch and nothing else: the same flops as
+the CD-1 step's (tinyplaces does the two gradient products as one product of the
+stacked batch, scikit-learn as two), without the sigmoid, the sampling, the shuffle and
+the updates. The best ratio any implementation could reach over scikit-learn is
+scikit-learn / (the faster bare products): printed as the bound of the 3x target.
+
+``--threads N`` caps every BLAS and torch's intra-op pool at N threads (default 1: the
+machine is shared; on a quiet machine ``--threads 2`` measures both cores; never set it
+above the free cores: oversubscribed OpenMP threads spin and run 10x slower).
+
+    python benchmarks/bench_rbm.py [--rows 20000] [--epochs 3] [--repeats 3]
+                                   [--threads 1] [--out F]
 """
 
 import argparse
 import json
+import os
 import platform
 import time
 from pathlib import Path
@@ -64,11 +77,14 @@ def main(argv=None):
     ap.add_argument("--rows", type=int, default=20000)
     ap.add_argument("--epochs", type=int, default=3)
     ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--out", default="benchmarks/results/bench_rbm.json")
     args = ap.parse_args(argv)
 
     from sklearn.neural_network import BernoulliRBM as SkRBM
-    from threadpoolctl import threadpool_info
+    from threadpoolctl import threadpool_info, threadpool_limits
+
+    threadpool_limits(args.threads)
 
     from tinyplaces import GaussianBernoulliRBM
 
@@ -100,6 +116,7 @@ def main(argv=None):
     try:
         import torch
 
+        torch.set_num_threads(args.threads)
         runs["tinyplaces_torch_cpu"] = ours("torch")
         runs["bare_gemm_torch"] = lambda: bare_gemms_torch(X, n_hid, bs)
         torch_version = torch.__version__
@@ -109,20 +126,24 @@ def main(argv=None):
         torch_version = torch_threads = None
     # interleaved rounds, best of each: the machine's speed drifts, and a drift then
     # touches every contender alike rather than whichever ran during it
+    load_before = os.getloadavg()
     times = {k: [] for k in runs}
     for _ in range(args.repeats):
         for k, fn in runs.items():
             times[k].append(fn())
     results = {k: min(v) for k, v in times.items()}
 
+    load = [round(x, 2) for x in load_before + os.getloadavg()]
     ours_keys = [k for k in results if k.startswith("tinyplaces")]
     fastest = min(ours_keys, key=results.get)
+    bare_best = min(v for k, v in results.items() if k.startswith("bare"))
     ratios = {
         "fastest_tinyplaces": fastest,
         "fastest_over_bare_gemm": results[fastest] / results["bare_gemm"],
         "sklearn_over_fastest": results["sklearn_bernoulli_rbm"] / results[fastest],
         "sklearn_over_numpy": results["sklearn_bernoulli_rbm"] / results["tinyplaces_numpy"],
         "numpy_over_bare_gemm": results["tinyplaces_numpy"] / results["bare_gemm"],
+        "sklearn_over_bare_products_bound": results["sklearn_bernoulli_rbm"] / bare_best,
     }
     if "bare_gemm_torch" in results:
         ratios["torch_over_bare_gemm_torch"] = (results["tinyplaces_torch_cpu"]
@@ -130,20 +151,30 @@ def main(argv=None):
     targets = {"fastest within 1.3x of bare GEMM": ratios["fastest_over_bare_gemm"] <= 1.3,
                "fastest >= 3x faster than scikit-learn": ratios["sklearn_over_fastest"] >= 3,
                "numpy >= 2x faster than scikit-learn": ratios["sklearn_over_numpy"] >= 2}
-    print(f"CD-1, 768 -> {n_hid}, {args.rows} float32 rows, batch {bs}: seconds per epoch "
-          f"(best of {args.repeats} x {E} epochs)")
+    print(f"CD-1, 768 -> {n_hid}, {args.rows} float32 rows, batch {bs}, {args.threads} "
+          f"thread(s): seconds per epoch (best of {args.repeats} x {E} epochs); load "
+          f"average {load[0]:.1f} before, {load[3]:.1f} after")
     for k, v in results.items():
         print(f"  {k:24s} {v:7.3f} s   ({v / results['bare_gemm']:.2f}x bare NumPy GEMM)")
-    print(f"  fastest tinyplaces: {fastest}; {ratios['fastest_over_bare_gemm']:.2f}x bare "
-          f"GEMM; scikit-learn / fastest = {ratios['sklearn_over_fastest']:.2f}; "
-          f"scikit-learn / numpy = {ratios['sklearn_over_numpy']:.2f}")
-    for k, ok in targets.items():
-        print(f"  target {k}: {'met' if ok else 'NOT met'}")
+    print(f"  fastest tinyplaces: {fastest}")
+    for (name, ok), (value, target) in zip(targets.items(), [
+            (f"{ratios['fastest_over_bare_gemm']:.2f}x", "<= 1.3x"),
+            (f"{ratios['sklearn_over_fastest']:.2f}x", ">= 3x"),
+            (f"{ratios['sklearn_over_numpy']:.2f}x", ">= 2x")], strict=True):
+        print(f"  {name:40s} {value:>6s} (target {target}): {'met' if ok else 'NOT met'}")
+    if "bare_gemm_torch" in results:
+        print(f"  torch backend / its own bare products    "
+              f"{ratios['torch_over_bare_gemm_torch']:5.2f}x")
+    bound = ratios["sklearn_over_bare_products_bound"]
+    print(f"  bound of the 3x target: scikit-learn / the faster bare products {bound:.2f}x"
+          " (no CD-1 epoch beats scikit-learn by more)")
     blas = [{"lib": i.get("internal_api"), "threads": i.get("num_threads"),
              "arch": i.get("architecture")} for i in threadpool_info()]
     out = {"seconds_per_epoch": results, "ratios": ratios, "targets_met": targets,
            "config": {"rows": args.rows, "features": 768, "hidden": n_hid, "batch": bs,
-                      "learning_rate": lr, "epochs": E, "repeats": args.repeats},
+                      "learning_rate": lr, "epochs": E, "repeats": args.repeats,
+                      "threads": args.threads},
+           "load_average_before_after": load,
            "machine": {"python": platform.python_version(), "cpu": platform.processor(),
                        "numpy": np.__version__, "torch": torch_version,
                        "torch_threads": torch_threads, "blas": blas}}

@@ -475,7 +475,7 @@ class _BaseRBM(TransformerMixin, BaseEstimator):
                 self._aux_grad_b(be, P, V, H, aux, bs)   # before V becomes v'
                 hn *= -1                    # H = [h+; -h-]: sums and the GEMM give + - -
                 dc *= mu
-                be.axpy_(dc, H.sum(0), lr / bs)
+                be.axpy_(dc, be.colsum(H), lr / bs)
                 if sparse:   # Lee et al. 2008: pull the mean activation q to the target
                     q *= self.sparsity_decay
                     be.axpy_(q, hp.mean(0), 1.0 - self.sparsity_decay)
