@@ -6,10 +6,15 @@
 The frames are real room photographs (../shared/data/places365-rooms, when present)
 upscaled to 640x480 with a little sensor-like noise, else synthetic scenes; their mean
 file size is reported, since JPEG decode time grows with it. Compared, in one run, on
-1 and 2 workers:
+1 and 2 workers, in interleaved rounds (best of ``--repeat``):
 
 - ``tinyplaces``: :func:`tinyplaces.preprocessing.tiny_images` (reduced-scale JPEG
-  decode + exact area average), threads;
+  decode + exact area average), threads; with simplejpeg installed, also
+  ``tinyplaces_pillow_decoder`` (its simplejpeg path off: Pillow's draft mode decodes);
+- ``limit_pillow_draft`` and ``limit_simplejpeg``: the decoder's limit, the bare
+  reduced-scale luma decode of the same files (read + decode, nothing kept), threads;
+  the faster is the limit the targets measure tinyplaces against (at least 90% of it
+  on 2 workers, and at least 1,500 frames/s);
 - ``pillow``: what a user writes without it, ``Image.open(p).convert("L").resize((32,
   24))`` (full decode, default resampling), with threads and with processes; the
   faster of the two is the peer figure.
@@ -71,27 +76,55 @@ def pillow_chunk(paths):
     return [pillow_one(p) for p in paths]
 
 
-def run_pillow(paths, workers, kind):
+def run_chunked(fn, paths, workers, kind="threads"):
+    """``fn`` over chunks of 64 paths on ``workers`` threads (or processes)."""
     if workers == 1:
-        return pillow_chunk(paths)
+        return fn(paths)
     chunks = [paths[i:i + 64] for i in range(0, len(paths), 64)]
     pool = (ThreadPoolExecutor if kind == "threads" else ProcessPoolExecutor)(workers)
     with pool:
-        return [r for part in pool.map(pillow_chunk, chunks) for r in part]
+        return [r for part in pool.map(fn, chunks) for r in part]
 
 
-def timed(fn, repeat):
-    """(best wall s, median wall s, CPU s of the best run: all threads of this
-    process, plus children for process pools)."""
-    times, cpus = [], []
-    for _ in range(repeat):
-        c0 = time.process_time() + _children_cpu()
-        t = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t)
-        cpus.append(time.process_time() + _children_cpu() - c0)
-    best = int(np.argmin(times))
-    return times[best], statistics.median(times), cpus[best]
+def bare_pillow_chunk(paths):
+    """The decoder's limit with Pillow: read the file, reduced-scale luma decode (draft
+    mode at the scale tinyplaces picks), nothing else."""
+    from tinyplaces.preprocessing.tiny import crop_box, jpeg_scale
+
+    out = []
+    for p in paths:
+        with open(p, "rb") as f:
+            im = Image.open(io.BytesIO(f.read()))
+        s = jpeg_scale(*im.size, crop_box(*im.size))
+        im.draft("L", (-(-im.size[0] // s), -(-im.size[1] // s)))
+        im.load()
+        out.append(im.size)
+    return out
+
+
+def bare_simplejpeg_chunk(paths):
+    """The decoder's limit with simplejpeg: read the file, reduced-scale luma decode."""
+    import simplejpeg
+
+    from tinyplaces.preprocessing.tiny import crop_box, jpeg_scale
+
+    out = []
+    for p in paths:
+        with open(p, "rb") as f:
+            data = f.read()
+        h, w, _, _ = simplejpeg.decode_jpeg_header(data)
+        s = jpeg_scale(w, h, crop_box(w, h))
+        out.append(simplejpeg.decode_jpeg(data, colorspace="GRAY", min_height=-(-h // s),
+                                          min_width=-(-w // s)).shape)
+    return out
+
+
+def timed(fn):
+    """(wall s, CPU s: all threads of this process, plus children for process pools)."""
+    c0 = time.process_time() + _children_cpu()
+    t = time.perf_counter()
+    fn()
+    return time.perf_counter() - t, time.process_time() + _children_cpu() - c0
 
 
 def _children_cpu():
@@ -99,24 +132,54 @@ def _children_cpu():
     return t.children_user + t.children_system
 
 
+def _without_simplejpeg(fn):
+    """``fn`` with tinyplaces' simplejpeg path switched off (Pillow decodes)."""
+    from tinyplaces.preprocessing import tiny
+
+    def run():
+        saved, tiny._simplejpeg = tiny._simplejpeg, None
+        try:
+            return fn()
+        finally:
+            tiny._simplejpeg = saved
+    return run
+
+
 def bench_decode(paths, repeat):
-    from tinyplaces.preprocessing import tiny_images
+    """Every contender on 1 and 2 workers, in interleaved rounds (a drift of the shared
+    machine's speed then touches all alike); best and median of ``repeat`` rounds."""
+    from tinyplaces.preprocessing import tiny, tiny_images
 
     items = [(str(p), "") for p in paths]
     n = len(paths)
     tiny_images(items[:32], n_jobs=1)  # warm caches
+    runs = {}
+    for w in (1, 2):
+        runs[f"tinyplaces_{w}"] = (w, lambda w=w: tiny_images(items, n_jobs=w))
+        if tiny._simplejpeg is not None:
+            runs[f"tinyplaces_pillow_decoder_{w}"] = (w, _without_simplejpeg(
+                lambda w=w: tiny_images(items, n_jobs=w)))
+        runs[f"limit_pillow_draft_{w}"] = (w, lambda w=w: run_chunked(bare_pillow_chunk,
+                                                                      paths, w))
+        if tiny._simplejpeg is not None:
+            runs[f"limit_simplejpeg_{w}"] = (w, lambda w=w: run_chunked(
+                bare_simplejpeg_chunk, paths, w))
+        for kind in ["threads"] if w == 1 else ["threads", "processes"]:
+            runs[f"pillow_{kind}_{w}"] = (w, lambda w=w, k=kind: run_chunked(
+                pillow_chunk, paths, w, k))
+    walls = {k: [] for k in runs}
+    cpus = {k: [] for k in runs}
+    for _ in range(repeat):
+        for k, (_, fn) in runs.items():
+            wall, cpu = timed(fn)
+            walls[k].append(wall)
+            cpus[k].append(cpu)
     rows = {}
-    for workers in (1, 2):
-        best, med, cpu = timed(lambda w=workers: tiny_images(items, n_jobs=w), repeat)
-        rows[f"tinyplaces_{workers}"] = {"workers": workers, "frames_per_s": n / best,
-                                         "frames_per_s_median": n / med,
-                                         "frames_per_cpu_s": n / cpu}
-        kinds = ["threads"] if workers == 1 else ["threads", "processes"]
-        for kind in kinds:
-            best, med, cpu = timed(lambda w=workers, k=kind: run_pillow(paths, w, k), repeat)
-            rows[f"pillow_{kind}_{workers}"] = {"workers": workers, "frames_per_s": n / best,
-                                                "frames_per_s_median": n / med,
-                                                "frames_per_cpu_s": n / cpu}
+    for k, (w, _) in runs.items():
+        best = int(np.argmin(walls[k]))
+        rows[k] = {"workers": w, "frames_per_s": n / walls[k][best],
+                   "frames_per_s_median": n / statistics.median(walls[k]),
+                   "frames_per_cpu_s": n / cpus[k][best]}
     return rows
 
 
@@ -176,6 +239,15 @@ def bench_store(datas, n_frames, workdir):
             "estimated_80369_frames_s": total * COLD_FRAMES / len(store)}
 
 
+def _version(dist):
+    from importlib import metadata
+
+    try:
+        return metadata.version(dist)
+    except metadata.PackageNotFoundError:
+        return None
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--frames", type=int, default=600)
@@ -190,6 +262,7 @@ def main(argv=None):
     import PIL
 
     datas = make_frames(args.frames, args.quality, args.noise)
+    load_before = os.getloadavg()
     with tempfile.TemporaryDirectory() as tmp:
         paths = []
         for k, data in enumerate(datas):
@@ -198,28 +271,47 @@ def main(argv=None):
             paths.append(p)
         rows = bench_decode(paths, args.repeat)
         store = bench_store(datas, args.store_frames, tmp) if args.store_frames else None
+    load_after = os.getloadavg()
     for w in (1, 2):
         peers = [v["frames_per_s"] for k, v in rows.items()
                  if k.startswith("pillow") and v["workers"] == w]
-        rows[f"tinyplaces_{w}"]["ratio_vs_pillow"] = rows[f"tinyplaces_{w}"][
-            "frames_per_s"] / max(peers)
+        limit = max(v["frames_per_s"] for k, v in rows.items()
+                    if k.startswith("limit_") and v["workers"] == w)
+        for k in (f"tinyplaces_{w}", f"tinyplaces_pillow_decoder_{w}"):
+            if k in rows:
+                rows[k]["ratio_vs_pillow"] = rows[k]["frames_per_s"] / max(peers)
+                rows[k]["ratio_vs_decoder_limit"] = rows[k]["frames_per_s"] / limit
+    t2 = rows["tinyplaces_2"]
+    targets = {"2 workers >= 90% of the decoder limit": (
+                   f"{100 * t2['ratio_vs_decoder_limit']:.0f}%", "90%",
+                   t2["ratio_vs_decoder_limit"] >= 0.9),
+               "2 workers >= 1,500 frames/s": (f"{t2['frames_per_s']:.0f}", "1500",
+                                               t2["frames_per_s"] >= 1500)}
     result = {
         "benchmark": "bench_tiny", "frames": args.frames,
         "source": "places365 photos upscaled" if (SHARED / "places365-rooms").is_dir()
         else "synthetic", "quality": args.quality, "noise": args.noise,
         "mean_jpeg_bytes": float(np.mean([len(d) for d in datas])),
-        "cpus": len(os.sched_getaffinity(0)), "load_average": os.getloadavg(),
+        "cpus": len(os.sched_getaffinity(0)), "load_average": load_before,
+        "load_average_after": load_after,
         "python": platform.python_version(), "Pillow": PIL.__version__,
-        "decode": rows, "fast_vs_full_decode": accuracy(datas), "store": store,
+        "simplejpeg": _version("simplejpeg"),
+        "decode": rows, "targets_met": {k: v[2] for k, v in targets.items()},
+        "fast_vs_full_decode": accuracy(datas), "store": store,
     }
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(result, indent=1))
     print(f"{args.frames} frames 640x480, mean {result['mean_jpeg_bytes'] / 1000:.0f} KB, "
-          f"load average {result['load_average'][0]:.1f} on {result['cpus']} cpus")
+          f"load average {load_before[0]:.1f} before, {load_after[0]:.1f} after, on "
+          f"{result['cpus']} cpus; limit_*: the bare reduced-scale decode of the same files")
     for k, v in rows.items():
-        extra = f"  x{v['ratio_vs_pillow']:.2f} vs best Pillow" if "ratio_vs_pillow" in v else ""
-        print(f"  {k:<22} {v['frames_per_s']:8.0f} frames/s (median "
+        extra = (f"  x{v['ratio_vs_pillow']:.2f} vs best Pillow, "
+                 f"{100 * v['ratio_vs_decoder_limit']:.0f}% of the decoder limit"
+                 if "ratio_vs_pillow" in v else "")
+        print(f"  {k:<28} {v['frames_per_s']:6.0f} frames/s (median "
               f"{v['frames_per_s_median']:.0f}; {v['frames_per_cpu_s']:.0f} per CPU-s){extra}")
+    for k, (value, target, ok) in targets.items():
+        print(f"  target {k}: {value} (target {target}): {'met' if ok else 'NOT met'}")
     acc = result["fast_vs_full_decode"]
     print(f"  fast vs full decode: mean {acc['mean_abs_gray_levels']:.3f}, max "
           f"{acc['max_abs_gray_levels']} gray levels")

@@ -88,7 +88,8 @@ def versions():
     from PIL import features
 
     out = {"python": platform.python_version()}
-    for dist in ("tinyplaces", "numpy", "scipy", "scikit-learn", "Pillow", "torch"):
+    for dist in ("tinyplaces", "numpy", "scipy", "scikit-learn", "Pillow", "simplejpeg",
+                 "torch"):
         try:
             out[dist] = metadata.version(dist)
         except metadata.PackageNotFoundError:

@@ -21,6 +21,15 @@ that still leaves four decoded pixels per cell. The entropy decoding is not skip
 the gain is the IDCT, chroma and colour work (3-6x a plain full decode + resize,
 depending on how much the frames compress); the tests bound the difference.
 
+Decoder: when the optional ``simplejpeg`` is installed (``pip install
+'tinyplaces[jpeg]'``), YCbCr and gray JPEGs given as bytes are decoded by it at the same
+scale, to luma, straight into a NumPy array: the same libjpeg-turbo scaled decode as
+Pillow's draft mode (the tests check equal tiny images on real photographs and simulated
+frames), without Pillow's per-frame image object, which was ~15% of a frame's time
+(``benchmarks/bench_tiny.py`` measures both beside the bare decode). Anything else
+(other colour spaces, no scaling to gain, an error of any kind) goes through Pillow,
+whose errors are the ones reported.
+
 Bit depth: Pillow's ``convert("L")`` clips images of more than 8 bits (a 16-bit
 photograph would come out white), so :func:`gray_levels` scales those to 8-bit units
 instead ("I;16" by 1/257, "I" read as 16-bit, "F" as fractions of white); see there.
@@ -48,6 +57,11 @@ from tinyplaces._validation import (
 )
 from tinyplaces.datasets._sources import read_frame, read_frames
 from tinyplaces.exceptions import InputError
+
+try:  # optional: libjpeg-turbo's scaled decode with less overhead per frame than Pillow
+    import simplejpeg as _simplejpeg
+except ImportError:  # pragma: no cover - depends on the environment
+    _simplejpeg = None
 
 __all__ = ["HEIGHT", "WIDTH", "area_weights", "crop_box", "frame_image", "gray_levels",
            "jpeg_scale", "tiny_frame", "tiny_from_array", "tiny_image", "tiny_images"]
@@ -169,16 +183,66 @@ def gray_levels(im, name=None):
 
 def _reduce(im, box, name=None):
     """A decoded image -> (24, 32) uint8: gray levels, area mean over ``box``, rounded."""
-    gray = gray_levels(im, name)  # (h, w)
+    return _reduce_gray(gray_levels(im, name), box)
+
+
+def _reduce_gray(gray, box):
+    """Gray levels (h, w) -> (24, 32) uint8: area mean over ``box``, rounded."""
     x0, y0, bw, bh = box
     tiny = tiny_from_array(gray, (x0, y0, min(bw, gray.shape[1] - x0),
                                   min(bh, gray.shape[0] - y0)))
     return np.clip(np.rint(tiny), 0, 255).astype(np.uint8)
 
 
+def _scaled_box(box, s):
+    """``box`` in the pixels of a decode at scale 1/s: decoded pixel k covers source
+    pixels [k*s, (k+1)*s)."""
+    return tuple(v / s for v in box)
+
+
+def _draft_scale(size, want):
+    """The scale divisor Pillow's draft mode decodes a ``size`` JPEG at when asked for
+    ``want``: the largest of 8, 4, 2, 1 not above ``min(w // want_w, h // want_h)``
+    (``JpegImagePlugin.draft``); 2, not 4, for 645x481 asked for 162x121."""
+    r = min(size[0] // want[0], size[1] // want[1])
+    return next(m for m in (8, 4, 2, 1) if r >= m)
+
+
+def _decode_tiny_simplejpeg(data):
+    """JPEG bytes -> (24, 32) uint8 by simplejpeg's scaled luma decode at the scale
+    Pillow's draft mode would take, or None where Pillow must decode (not YCbCr or gray,
+    nothing to gain from scaling, any error)."""
+    try:
+        h, w, colorspace, _ = _simplejpeg.decode_jpeg_header(data)
+        if colorspace not in ("YCbCr", "Gray"):
+            return None
+        box = crop_box(w, h)
+        s = jpeg_scale(w, h, box)
+        if s == 1:
+            return None
+        want = (math.ceil(w / s), math.ceil(h / s))
+        m = _draft_scale((w, h), want)
+        if m == 1:
+            return None
+        got = (math.ceil(w / m), math.ceil(h / m))
+        gray = _simplejpeg.decode_jpeg(data, colorspace="GRAY", min_height=got[1],
+                                       min_width=got[0])  # (h / m, w / m, 1) uint8
+    except Exception:  # noqa: BLE001 (Pillow decodes it again and reports its own error)
+        return None
+    if gray.shape[:2] != (got[1], got[0]):  # another scale than Pillow's: let Pillow
+        return None
+    # as the Pillow path: the scale asked for, or the ratio of the size decoded
+    return _reduce_gray(gray[:, :, 0], _scaled_box(box, s if got == want else w / got[0]))
+
+
 def _decode_tiny(data, fast, name=None):
     """bytes (or a decoded PIL image: a raw camera message) -> (24, 32) uint8: decode,
     grayscale, crop 4:3, area average, round."""
+    if fast and _simplejpeg is not None and isinstance(data, (bytes, bytearray)) \
+            and data[:3] == b"\xff\xd8\xff":
+        tiny = _decode_tiny_simplejpeg(data)
+        if tiny is not None:
+            return tiny
     im = data if isinstance(data, Image.Image) else Image.open(io.BytesIO(data))
     size = im.size
     x0, y0, bw, bh = crop_box(*size)
@@ -187,10 +251,9 @@ def _decode_tiny(data, fast, name=None):
         if s > 1:
             want = (math.ceil(size[0] / s), math.ceil(size[1] / s))
             im.draft("L", want)
-            if im.size != want:  # libjpeg chose otherwise (never seen): use its ratio
+            if im.size != want:  # Pillow chose another scale (_draft_scale): its ratio
                 s = size[0] / im.size[0]
-            # decoded pixel k covers source pixels [k*s, (k+1)*s)
-            x0, y0, bw, bh = x0 / s, y0 / s, bw / s, bh / s
+            x0, y0, bw, bh = _scaled_box((x0, y0, bw, bh), s)
     return _reduce(im, (x0, y0, bw, bh), name)
 
 
@@ -353,7 +416,9 @@ def tiny_images(items, *, fast=True, n_jobs=None, backend="threads", chunk_size=
         threads scale; ``backend="processes"`` is there for decoders that do not.
     backend : {"threads", "processes"}, default="threads"
     chunk_size : int, default=256
-        Frames per task.
+        Frames per task at most; fewer with several workers, so that each gets four
+        tasks at least (600 frames in chunks of 256 kept one of two workers idle a third
+        of the time).
     verbose : int, default=0
         Above 0, a rich progress bar on stderr when there is more than one chunk.
 
@@ -384,8 +449,11 @@ def tiny_images(items, *, fast=True, n_jobs=None, backend="threads", chunk_size=
     n = len(items)
     images = np.zeros((n, HEIGHT, WIDTH), dtype=np.uint8)
     errors = []
+    jobs = effective_n_jobs(n_jobs)
+    if jobs > 1:  # 4 tasks a worker at least: none idles long while another ends its last
+        chunk_size = max(1, min(chunk_size, math.ceil(n / (4 * jobs))))
     spans = _chunks(n, chunk_size)
-    jobs = min(effective_n_jobs(n_jobs), max(1, len(spans)))
+    jobs = min(jobs, max(1, len(spans)))
     progress = _progress(n, verbose and len(spans) > 1)
     try:
         if jobs == 1:
