@@ -417,8 +417,8 @@ def tiny_images(items, *, fast=True, n_jobs=None, backend="threads", chunk_size=
     backend : {"threads", "processes"}, default="threads"
     chunk_size : int, default=256
         Frames per task at most; fewer with several workers, so that each gets four
-        tasks at least (600 frames in chunks of 256 kept one of two workers idle a third
-        of the time).
+        tasks at least (600 frames in chunks of 256 made 3 tasks for 2 workers: a
+        quarter of their time idle).
     verbose : int, default=0
         Above 0, a rich progress bar on stderr when there is more than one chunk.
 
