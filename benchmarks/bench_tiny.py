@@ -120,7 +120,8 @@ def bare_simplejpeg_chunk(paths):
 
 
 def timed(fn):
-    """(wall s, CPU s: all threads of this process, plus children for process pools)."""
+    """(wall s, CPU s: all threads of this process, plus children for process pools).
+    Per CPU-second rates hold up on a loaded machine, where 2 workers may get 1 core."""
     c0 = time.process_time() + _children_cpu()
     t = time.perf_counter()
     fn()
@@ -179,7 +180,7 @@ def bench_decode(paths, repeat):
         best = int(np.argmin(walls[k]))
         rows[k] = {"workers": w, "frames_per_s": n / walls[k][best],
                    "frames_per_s_median": n / statistics.median(walls[k]),
-                   "frames_per_cpu_s": n / cpus[k][best]}
+                   "frames_per_cpu_s": n / min(cpus[k])}  # the least CPU of any round
     return rows
 
 
@@ -275,12 +276,15 @@ def main(argv=None):
     for w in (1, 2):
         peers = [v["frames_per_s"] for k, v in rows.items()
                  if k.startswith("pillow") and v["workers"] == w]
-        limit = max(v["frames_per_s"] for k, v in rows.items()
-                    if k.startswith("limit_") and v["workers"] == w)
+        limits = [v for k, v in rows.items() if k.startswith("limit_") and v["workers"] == w]
+        limit = max(v["frames_per_s"] for v in limits)
+        limit_cpu = max(v["frames_per_cpu_s"] for v in limits)
         for k in (f"tinyplaces_{w}", f"tinyplaces_pillow_decoder_{w}"):
             if k in rows:
                 rows[k]["ratio_vs_pillow"] = rows[k]["frames_per_s"] / max(peers)
                 rows[k]["ratio_vs_decoder_limit"] = rows[k]["frames_per_s"] / limit
+                # the same per CPU-second: what a loaded machine still measures
+                rows[k]["ratio_vs_decoder_limit_cpu"] = rows[k]["frames_per_cpu_s"] / limit_cpu
     t2 = rows["tinyplaces_2"]
     targets = {"2 workers >= 90% of the decoder limit": (
                    f"{100 * t2['ratio_vs_decoder_limit']:.0f}%", "90%",
@@ -306,7 +310,8 @@ def main(argv=None):
           f"{result['cpus']} cpus; limit_*: the bare reduced-scale decode of the same files")
     for k, v in rows.items():
         extra = (f"  x{v['ratio_vs_pillow']:.2f} vs best Pillow, "
-                 f"{100 * v['ratio_vs_decoder_limit']:.0f}% of the decoder limit"
+                 f"{100 * v['ratio_vs_decoder_limit']:.0f}% of the decoder limit "
+                 f"({100 * v['ratio_vs_decoder_limit_cpu']:.0f}% per CPU-s)"
                  if "ratio_vs_pillow" in v else "")
         print(f"  {k:<28} {v['frames_per_s']:6.0f} frames/s (median "
               f"{v['frames_per_s_median']:.0f}; {v['frames_per_cpu_s']:.0f} per CPU-s){extra}")
