@@ -150,6 +150,29 @@ def test_tiny_images_order_and_parallel(tmp_path):
         assert np.array_equal(imgs, np.concatenate([one] * 3))
 
 
+def test_tiny_images_gives_every_worker_four_tasks(tmp_path, monkeypatch):
+    from tinyplaces.preprocessing import tiny
+
+    paths = _frames(tmp_path, 5)
+    items = [(str(p), "") for p in paths] * 8  # 40 frames
+    sizes = []
+    real = tiny.tiny_chunk
+
+    def spy(chunk, fast=True):
+        sizes.append(len(chunk))
+        return real(chunk, fast)
+
+    monkeypatch.setattr(tiny, "tiny_chunk", spy)
+    imgs, _ = tiny_images(items, n_jobs=2, chunk_size=256)
+    assert sorted(sizes) == [5] * 8  # 40 frames, 2 workers: 8 tasks, not 1 of 40
+    sizes.clear()
+    assert np.array_equal(tiny_images(items, n_jobs=1, chunk_size=256)[0], imgs)
+    assert sizes == [40]  # one worker: chunk_size as given
+    sizes.clear()
+    tiny_images(items, n_jobs=2, chunk_size=3)
+    assert max(sizes) == 3 and sum(sizes) == 40  # never above chunk_size
+
+
 def test_transformer_inputs(tmp_path):
     paths = _frames(tmp_path, 3)
     t = TinyImages()
