@@ -96,6 +96,30 @@ def test_fast_jpeg_path_stays_close_to_full_decode():
     assert diffs.max() <= 2
 
 
+def test_integer_block_means_equal_the_float_path():
+    """Cells of whole odd-sized blocks are averaged in integers: the same tiny image as
+    the float area average, rounded (uniform noise, near-constant levels whose means
+    sit next to a half, binary images), and the float path elsewhere (even blocks,
+    fractional boxes)."""
+    from tinyplaces.preprocessing.tiny import _reduce_gray
+
+    rng = np.random.default_rng(7)
+    for kx, ky in [(1, 1), (3, 3), (5, 5), (7, 7), (3, 5), (5, 1), (15, 17), (2, 2), (4, 3)]:
+        for trial in range(12):
+            h, w = 24 * ky + int(rng.integers(0, 3)), 32 * kx + int(rng.integers(0, 3))
+            g = [rng.integers(0, 256, (h, w)),
+                 np.full((h, w), rng.integers(0, 255)) + (rng.random((h, w)) < 0.5),
+                 255 * (rng.random((h, w)) < 0.5)][trial % 3].astype(np.uint8)
+            x0, y0 = int(rng.integers(0, w - 32 * kx + 1)), int(rng.integers(0, h - 24 * ky + 1))
+            box = (float(x0), float(y0), 32.0 * kx, 24.0 * ky)
+            ref = np.clip(np.rint(tiny_from_array(g, box)), 0, 255).astype(np.uint8)
+            np.testing.assert_array_equal(_reduce_gray(g, box), ref, err_msg=f"{kx}x{ky}")
+    g = rng.integers(0, 256, (120, 161)).astype(np.uint8)
+    box = (0.5, 0.0, 160.0, 120.0)  # fractional: the float path
+    ref = np.clip(np.rint(tiny_from_array(g, box)), 0, 255).astype(np.uint8)
+    np.testing.assert_array_equal(_reduce_gray(g, box), ref)
+
+
 def test_jpeg_scale_keeps_cells_aligned():
     from tinyplaces.preprocessing.tiny import jpeg_scale
 

@@ -187,10 +187,26 @@ def _reduce(im, box, name=None):
 
 
 def _reduce_gray(gray, box):
-    """Gray levels (h, w) -> (24, 32) uint8: area mean over ``box``, rounded."""
+    """Gray levels (h, w) -> (24, 32) uint8: area mean over ``box``, rounded.
+
+    8-bit levels whose cells are whole blocks of an odd number of pixels (5x5 for a
+    640x480 JPEG decoded at 1/4) are averaged in integers, ``(2 sum + n) // 2n``: the
+    same result as the float path (a mean of n levels, n odd, lies at least 1/2n from a
+    half, far beyond float32's error), in half the time after a decode (measured 32 us
+    against 68 us a frame, the decode itself 513 us).
+    """
     x0, y0, bw, bh = box
-    tiny = tiny_from_array(gray, (x0, y0, min(bw, gray.shape[1] - x0),
-                                  min(bh, gray.shape[0] - y0)))
+    bw, bh = min(bw, gray.shape[1] - x0), min(bh, gray.shape[0] - y0)
+    kx, ky = bw / WIDTH, bh / HEIGHT
+    if (gray.dtype == np.uint8 and all(v == int(v) for v in (x0, y0, kx, ky))
+            and int(kx * ky) % 2 == 1 and kx * ky <= 255):
+        x0, y0, kx, ky = int(x0), int(y0), int(kx), int(ky)
+        cells = gray[y0:y0 + HEIGHT * ky, x0:x0 + WIDTH * kx]
+        sums = cells.reshape(HEIGHT, ky, WIDTH * kx).sum(axis=1, dtype=np.uint32)
+        sums = sums.reshape(HEIGHT, WIDTH, kx).sum(axis=2)
+        n = kx * ky
+        return ((2 * sums + n) // (2 * n)).astype(np.uint8)
+    tiny = tiny_from_array(gray, (x0, y0, bw, bh))
     return np.clip(np.rint(tiny), 0, 255).astype(np.uint8)
 
 
@@ -208,31 +224,41 @@ def _draft_scale(size, want):
     return next(m for m in (8, 4, 2, 1) if r >= m)
 
 
+@functools.lru_cache(maxsize=64)
+def _simplejpeg_plan(w, h):
+    """For a ``w x h`` JPEG: ``(decoded (w, h), crop box in decoded pixels)`` at the
+    scale Pillow's draft mode would take, or None where scaling gains nothing. Cached:
+    a camera's frames share one size, and the plan costs ~10 us a frame otherwise."""
+    box = crop_box(w, h)
+    s = jpeg_scale(w, h, box)
+    if s == 1:
+        return None
+    want = (math.ceil(w / s), math.ceil(h / s))
+    m = _draft_scale((w, h), want)
+    if m == 1:
+        return None
+    got = (math.ceil(w / m), math.ceil(h / m))
+    # as the Pillow path: the scale asked for, or the ratio of the size decoded
+    return got, _scaled_box(box, s if got == want else w / got[0])
+
+
 def _decode_tiny_simplejpeg(data):
     """JPEG bytes -> (24, 32) uint8 by simplejpeg's scaled luma decode at the scale
     Pillow's draft mode would take, or None where Pillow must decode (not YCbCr or gray,
     nothing to gain from scaling, any error)."""
     try:
         h, w, colorspace, _ = _simplejpeg.decode_jpeg_header(data)
-        if colorspace not in ("YCbCr", "Gray"):
+        plan = _simplejpeg_plan(w, h) if colorspace in ("YCbCr", "Gray") else None
+        if plan is None:
             return None
-        box = crop_box(w, h)
-        s = jpeg_scale(w, h, box)
-        if s == 1:
-            return None
-        want = (math.ceil(w / s), math.ceil(h / s))
-        m = _draft_scale((w, h), want)
-        if m == 1:
-            return None
-        got = (math.ceil(w / m), math.ceil(h / m))
-        gray = _simplejpeg.decode_jpeg(data, colorspace="GRAY", min_height=got[1],
-                                       min_width=got[0])  # (h / m, w / m, 1) uint8
+        (gw, gh), box = plan
+        gray = _simplejpeg.decode_jpeg(data, colorspace="GRAY", min_height=gh,
+                                       min_width=gw)  # (gh, gw, 1) uint8
     except Exception:  # noqa: BLE001 (Pillow decodes it again and reports its own error)
         return None
-    if gray.shape[:2] != (got[1], got[0]):  # another scale than Pillow's: let Pillow
+    if gray.shape[:2] != (gh, gw):  # another scale than Pillow's: let Pillow decode
         return None
-    # as the Pillow path: the scale asked for, or the ratio of the size decoded
-    return _reduce_gray(gray[:, :, 0], _scaled_box(box, s if got == want else w / got[0]))
+    return _reduce_gray(gray[:, :, 0], box)
 
 
 def _decode_tiny(data, fast, name=None):
