@@ -190,10 +190,10 @@ def _reduce_gray(gray, box):
     """Gray levels (h, w) -> (24, 32) uint8: area mean over ``box``, rounded.
 
     8-bit levels whose cells are whole blocks of an odd number of pixels (5x5 for a
-    640x480 JPEG decoded at 1/4) are averaged in integers, ``(2 sum + n) // 2n``: the
+    640x480 JPEG decoded at 1/4) are averaged in integers, ``(sum + n // 2) // n``: the
     same result as the float path (a mean of n levels, n odd, lies at least 1/2n from a
-    half, far beyond float32's error), in half the time after a decode (measured 32 us
-    against 68 us a frame, the decode itself 513 us).
+    half, far beyond float32's error), at a third of its cost after a decode (measured
+    19 us against 56 us a frame, the decode itself 525 us).
     """
     x0, y0, bw, bh = box
     bw, bh = min(bw, gray.shape[1] - x0), min(bh, gray.shape[0] - y0)
@@ -202,10 +202,14 @@ def _reduce_gray(gray, box):
             and int(kx * ky) % 2 == 1 and kx * ky <= 255):
         x0, y0, kx, ky = int(x0), int(y0), int(kx), int(ky)
         cells = gray[y0:y0 + HEIGHT * ky, x0:x0 + WIDTH * kx]
-        sums = cells.reshape(HEIGHT, ky, WIDTH * kx).sum(axis=1, dtype=np.uint32)
-        sums = sums.reshape(HEIGHT, WIDTH, kx).sum(axis=2)
+        # uint16 holds 255 n + n // 2 for n <= 255; (sum + n // 2) // n rounds the mean
+        # half up, and for an odd n no mean is a half
+        sums = cells.reshape(HEIGHT, ky, WIDTH * kx).sum(axis=1, dtype=np.uint16)
+        sums = sums.reshape(HEIGHT, WIDTH, kx).sum(axis=2, dtype=np.uint16)
         n = kx * ky
-        return ((2 * sums + n) // (2 * n)).astype(np.uint8)
+        sums += n // 2
+        sums //= n
+        return sums.astype(np.uint8)
     tiny = tiny_from_array(gray, (x0, y0, bw, bh))
     return np.clip(np.rint(tiny), 0, 255).astype(np.uint8)
 
