@@ -19,8 +19,10 @@ scikit-learn / (the faster bare products): printed as the bound of the 3x target
 machine is shared; on a quiet machine ``--threads 2`` measures both cores; never set it
 above the free cores: oversubscribed OpenMP threads spin and run 10x slower).
 
+``--profile`` adds one torch-backend epoch under torch's profiler: self CPU per op.
+
     python benchmarks/bench_rbm.py [--rows 20000] [--epochs 3] [--repeats 3]
-                                   [--threads 1] [--out F]
+                                   [--threads 1] [--profile] [--out F]
 """
 
 import argparse
@@ -72,12 +74,32 @@ def bare_gemms_torch(X, n_hidden, batch_size):
     return time.perf_counter() - t0
 
 
+def profile_torch_epoch(X, make_rbm, top=14):
+    """Self CPU time per torch op of one epoch of the torch backend (torch's profiler),
+    with the epoch's wall time: how much of it the products take, and what the rest
+    is. ``(wall s, self CPU ms of all ops, [(op, self CPU ms, calls), ...])``, largest
+    first."""
+    from torch.profiler import ProfilerActivity, profile
+
+    make_rbm(1).fit(X[:1000])                       # warm-up
+    rbm = make_rbm(1)
+    with profile(activities=[ProfilerActivity.CPU]) as prof:
+        t0 = time.perf_counter()
+        rbm.fit(X)
+        wall = time.perf_counter() - t0
+    ops = sorted(prof.key_averages(), key=lambda e: -e.self_cpu_time_total)
+    total = sum(e.self_cpu_time_total for e in ops) / 1000
+    return wall, total, [(e.key, e.self_cpu_time_total / 1000, e.count) for e in ops[:top]]
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--rows", type=int, default=20000)
     ap.add_argument("--epochs", type=int, default=3)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--profile", action="store_true",
+                    help="also print where one torch-backend epoch spends its time, per op")
     ap.add_argument("--out", default="benchmarks/results/bench_rbm.json")
     args = ap.parse_args(argv)
 
@@ -168,9 +190,26 @@ def main(argv=None):
     bound = ratios["sklearn_over_bare_products_bound"]
     print(f"  bound of the 3x target: scikit-learn / the faster bare products {bound:.2f}x"
           " (no CD-1 epoch beats scikit-learn by more)")
+    profile_rows = None
+    if args.profile and torch_version is not None:
+        def make(e):
+            return GaussianBernoulliRBM(n_hid, learning_rate=lr, batch_size=bs, n_iter=e,
+                                        validation_fraction=0, backend="torch",
+                                        random_state=0)
+
+        wall, profile_ops_total, profile_rows = profile_torch_epoch(X, make)
+        print(f"  one torch epoch under the profiler: {wall:.3f} s wall (the profiler adds "
+              "a few us an op); self CPU per op:")
+        for name, ms, calls in profile_rows:
+            print(f"    {name:28s} {ms:8.1f} ms  {100 * ms / 1000 / wall:5.1f}%  "
+                  f"{calls:6d} calls")
+        rest = 1 - profile_ops_total / 1000 / wall
+        print(f"    outside torch ops (NumPy's uniforms, Python, the epoch's monitoring) "
+              f"{100 * rest:.1f}%")
     blas = [{"lib": i.get("internal_api"), "threads": i.get("num_threads"),
              "arch": i.get("architecture")} for i in threadpool_info()]
     out = {"seconds_per_epoch": results, "ratios": ratios, "targets_met": targets,
+           "torch_profile_ms_calls": profile_rows,
            "config": {"rows": args.rows, "features": 768, "hidden": n_hid, "batch": bs,
                       "learning_rate": lr, "epochs": E, "repeats": args.repeats,
                       "threads": args.threads},
