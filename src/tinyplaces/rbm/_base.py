@@ -417,8 +417,8 @@ class _BaseRBM(TransformerMixin, BaseEstimator):
         bs = min(self.batch_size, n)
         gen = be.generator(rng.integers(2**62))
         # private copies: updated in place, published to the attributes once an epoch
-        P = _Params(*(None if a is None else be.copy(a)
-                      for a in self._param_arrays(training=True)))
+        W, *rest = self._param_arrays(training=True)
+        P = _Params(be.copy_weights(W), *(None if a is None else be.copy(a) for a in rest))
         st = getattr(self, "_opt_state", None)
         if st is None:
             chains = X[rng.integers(0, n, bs)] if self.persistent else None
@@ -431,7 +431,8 @@ class _BaseRBM(TransformerMixin, BaseEstimator):
             # one chain per batch row: a partial_fit on fewer rows than the batch size
             # redraws the chains from the data
             st["chains"] = X[rng.integers(0, n, bs)]
-        dW, db, dc, q = (be.copy(st[key]) for key in ("dW", "db", "dc", "q"))
+        dW = be.copy_weights(st["dW"])                   # in W's memory order
+        db, dc, q = (be.copy(st[key]) for key in ("db", "dc", "q"))
         chains = be.copy(st["chains"]) if st["chains"] is not None else None
         Xb = be.asarray(X)                               # (n, n_vis)
         V = be.empty((2 * bs, n_vis))    # rows [:bs] positive phase, [bs:] negative
