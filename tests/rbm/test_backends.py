@@ -115,3 +115,26 @@ def test_importing_tinyplaces_does_not_import_torch():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True)
     assert out.stdout.strip() == "False"
+
+
+def test_numpy_momentum_step_in_fortran_order_is_the_same_update():
+    """Training keeps W, its velocity and the product's scratch transposed (Fortran
+    order, faster products): the same update bit for bit, and a fit publishes C-order
+    parameters."""
+    from tinyplaces import GaussianBernoulliRBM
+
+    rng = np.random.default_rng(4)
+    H, V = rng.random((20, 7), dtype=np.float32), rng.standard_normal((20, 9), np.float32)
+    W0, dW0 = rng.standard_normal((2, 7, 9), np.float32)
+    be = NumpyBackend(np.float32)
+    W, dW = W0.copy(), dW0.copy()
+    be.momentum_step_(W, dW, H, V, 1e-4, 0.9, 4e-7, 1e-5)
+    Wf, dWf = be.copy_weights(W0), be.copy_weights(dW0)
+    assert Wf.flags.f_contiguous and not Wf.flags.c_contiguous
+    be.momentum_step_(Wf, dWf, H, V, 1e-4, 0.9, 4e-7, 1e-5)
+    np.testing.assert_array_equal(Wf, W)
+    np.testing.assert_array_equal(dWf, dW)
+    X = rng.standard_normal((300, 12)).astype(np.float32)
+    rbm = GaussianBernoulliRBM(5, n_iter=2, random_state=0).fit(X)
+    assert rbm.components_.flags.c_contiguous
+    assert rbm._opt_state["dW"].flags.c_contiguous
