@@ -5,7 +5,12 @@ import pytest
 
 from tinyplaces import DBN
 from tinyplaces.exceptions import InputError
-from tinyplaces.recognition.novelty import STATISTICS, NoveltyDetector, novelty_statistics
+from tinyplaces.recognition.novelty import (
+    STATISTICS,
+    NoveltyDetector,
+    fit_orientation,
+    novelty_statistics,
+)
 
 NAMES = list(STATISTICS)
 
@@ -46,6 +51,14 @@ def test_statistics_of_one_frame_by_hand(dbn):
     assert got["roughness_x"] == pytest.approx(np.log(dx1 / dx2), abs=1e-5)  # float32
     assert got["roughness_y"] == pytest.approx(np.log(dy1 / dy2), abs=1e-5)
     assert got["upright"] == pytest.approx((t[:12].mean() - t[12:].mean()) / t.std(), rel=1e-5)
+    assert got["orientation"] == 0                      # no orientation weights given
+    w = rng.standard_normal(16)
+    hidden = [1 / (1 + np.exp(-(l1.intercept_hidden_
+                                + l1.components_ @ (u[0] / l1.sigma_)))) for u in
+              (v, whiten(rotated.reshape(1, 768)))]
+    o = novelty_statistics(t[None], whiten, model, orientation=w)[0]
+    assert o[-1] == pytest.approx(float(w @ (hidden[0] - hidden[1])), rel=1e-4)
+    np.testing.assert_array_equal(o[:-1], S[:-1])
 
 
 def test_roughness_of_an_edge_a_ramp_and_noise():
@@ -121,3 +134,62 @@ def test_constant_statistic_flags_any_change():
     assert not det.predict(x[None])[0]
     x[NAMES.index("mean")] = 0.41
     assert det.predict(x[None])[0]
+
+
+def upright_frames(n, seed=0):
+    """Frames lit from above: bright top rows fading to a dark floor, with noise."""
+    rng = np.random.default_rng(seed)
+    ramp = np.linspace(0.9, 0.1, 24)[:, None] * np.ones((1, 32))
+    shift = rng.uniform(-0.1, 0.1, (n, 1, 1))
+    return np.clip(ramp + shift + 0.1 * rng.standard_normal((n, 24, 32)), 0,
+                   1).astype(np.float32)
+
+
+def test_orientation_weights_minimise_the_penalised_logistic_loss():
+    X = upright_frames(200)
+    model = DBN(hidden_layer_sizes=(12, 6), n_iter=3, random_state=0).fit(
+        whiten(X.reshape(200, -1)))
+    C = 0.5
+    w = fit_orientation(X, whiten, model, C=C)
+    # the pair differences by their formula, then the loss's gradient, by hand
+    l1 = model.layers_[0]
+
+    def hidden(T):
+        v = whiten(T.reshape(len(T), -1)) / l1.sigma_
+        return 1 / (1 + np.exp(-(v @ l1.components_.T + l1.intercept_hidden_)))
+
+    D = hidden(X) - hidden(X[:, ::-1, ::-1].copy())           # (200, 12)
+    Z = np.concatenate([D, -D]).astype(np.float64)
+    y = np.r_[np.zeros(200), np.ones(200)]
+    p = 1 / (1 + np.exp(-(Z @ w)))
+    grad = w + C * Z.T @ (p - y)                  # d/dw of |w|^2 / 2 + C * log-loss
+    assert np.abs(grad).max() < 1e-3 * max(1.0, np.abs(C * Z.T @ y).max())
+    assert np.abs(w).max() > 0
+
+
+def test_orientation_is_antisymmetric_and_tells_rotated_frames():
+    from sklearn.metrics import roc_auc_score
+
+    X = upright_frames(300, seed=1)
+    model = DBN(hidden_layer_sizes=(12, 6), n_iter=3, random_state=0).fit(
+        whiten(X.reshape(300, -1)))
+    w = fit_orientation(X[:200], whiten, model)
+    new, turned = X[200:], X[200:, ::-1, ::-1]
+    o_new = novelty_statistics(new, whiten, model, orientation=w)[:, -1]
+    o_turned = novelty_statistics(turned, whiten, model, orientation=w)[:, -1]
+    np.testing.assert_allclose(o_turned, -o_new, rtol=1e-4, atol=1e-6)
+    assert roc_auc_score(np.r_[np.zeros(100), np.ones(100)], np.r_[o_new, o_turned]) > 0.99
+
+
+def test_detector_of_fewer_statistics_scores_the_first_ones():
+    """A detector saved before the orientation statistic existed reads its 7 columns."""
+    S = np.random.default_rng(3).standard_normal((500, len(NAMES)))
+    full = NoveltyDetector().fit(S)
+    old = NoveltyDetector().fit(S)
+    for name in ("center_", "scale_high_", "scale_low_"):
+        setattr(old, name, getattr(old, name)[:-1])
+    old.statistic_names_ = NAMES[:-1]
+    S[:, -1] = 1e6                                  # the missing statistic: ignored
+    got = old.score_samples(S)
+    np.testing.assert_allclose(got, full._z(S)[:, :-1].max(axis=1))
+    assert old.explain(S[:3]).tolist() == [NAMES[k] for k in full._z(S[:3])[:, :-1].argmax(1)]

@@ -67,7 +67,8 @@ def test_binary_temperature_matches_the_logistic():
 
 def test_novelty_score_is_the_detector_on_the_dbn_statistics(calibrated):
     rec, X, _, _ = calibrated
-    S = novelty_statistics(X, rec._whiten, rec.pipeline_.named_steps["dbn"])
+    S = novelty_statistics(X, rec._whiten, rec.pipeline_.named_steps["dbn"],
+                           orientation=rec.novelty_orientation_)
     np.testing.assert_allclose(rec.novelty_score(X), rec.novelty_.score_samples(S))
     assert rec.is_novel(X).mean() == pytest.approx(1 - rec.novelty_quantile, abs=0.01)
 
@@ -129,7 +130,8 @@ def test_novelty_cut_is_fitted_on_frames_held_out_of_the_dbn():
     few = PlaceRecognizer(**SMALL).fit_features(X[:999])      # < 1,000: no hold-out
     assert few.pipeline_[1].n_samples_seen_ == 999
     assert rec.pipeline_[1].n_samples_seen_ == kept.sum()   # the whitening saw the rest
-    S = novelty_statistics(X[held], rec._whiten, rec.pipeline_.named_steps["dbn"])
+    S = novelty_statistics(X[held], rec._whiten, rec.pipeline_.named_steps["dbn"],
+                           orientation=rec.novelty_orientation_)
     want = NoveltyDetector().fit(S).novelty_threshold_
     assert rec.novelty_threshold_ == pytest.approx(want)
 
@@ -142,7 +144,8 @@ def test_novelty_under_the_cnn_with_a_density_of_its_own(tmp_path):
                           **SMALL).fit(X, y, lengths=lengths)
     assert "whiten" not in rec.pipeline_.named_steps                # the CNN has none
     zca, dbn = rec.novelty_whitening_, rec.novelty_dbn_
-    want = novelty_statistics(X, lambda T: zca.transform(T).astype(np.float32), dbn)
+    want = novelty_statistics(X, lambda T: zca.transform(T).astype(np.float32), dbn,
+                              orientation=rec.novelty_orientation_)
     np.testing.assert_allclose(rec.novelty_score(X), rec.novelty_.score_samples(want),
                                rtol=1e-5)
     white = np.ones((1, 768), np.float32)

@@ -191,10 +191,12 @@ class _BaseRBM(TransformerMixin, BaseEstimator):
         mean = self._visible_mean(h, P)
         return self._sample_from_mean_b(be, P, mean, mean, gen, be.empty(mean.shape))
 
-    def _free_energy(self, v, P=None):
-        """``F(v) = visible_term(v) - sum_j softplus(c_j + (W v')_j)``, (n,)."""
+    def _free_energy(self, v, P=None, hidden_input=None):
+        """``F(v) = visible_term(v) - sum_j softplus(c_j + (W v')_j)``, (n,);
+        ``hidden_input``: ``c + W v'`` when the caller has it."""
         P = self._params() if P is None else P
-        return self._visible_term(P, v) - _softplus(self._hidden_input(v, P)).sum(axis=1)
+        x = self._hidden_input(v, P) if hidden_input is None else hidden_input
+        return self._visible_term(P, v) - _softplus(x).sum(axis=1)
 
     # ---------------------------------------------------------------------------------
     # public inference API

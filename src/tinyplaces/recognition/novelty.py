@@ -19,6 +19,10 @@ Per frame, from its tiny image ``t`` (24 x 32, values in [0, 1]) and its whitene
     roughness_x      log mean_ij (t[i, j+1] - t[i, j])^2 - log mean_ij (t[i, j+2] - t[i, j])^2
     roughness_y      the same along columns
     upright          (mean(top half) - mean(bottom half)) / std(t)
+    orientation      w . (h(v) - h(v')), h the first RBM's hidden probabilities: the
+                     log-odds of "the frame is upside down" of a logistic regression
+                     trained (:func:`fit_orientation`) to tell the training frames from
+                     their rotated copies (0 without one)
 
 Roughness compares the detail at one pixel with the detail at two, whatever the contrast
 and the content: a sharp edge gives about log(1/2), a ramp (an edge blurred over several
@@ -49,14 +53,15 @@ examples in neural networks", ICLR 2017 (the max-softmax score compared with).
 from numbers import Real
 
 import numpy as np
+from scipy.special import expit
 from sklearn.base import BaseEstimator
 from sklearn.utils.validation import check_is_fitted
 
 from tinyplaces._validation import Interval, validate_parameter_constraints
 from tinyplaces.exceptions import InputError
 
-__all__ = ["DEFAULT_QUANTILE", "STATISTICS", "NoveltyDetector", "novelty_statistics",
-           "rotated_frames"]
+__all__ = ["DEFAULT_QUANTILE", "ORIENTATION_C", "STATISTICS", "NoveltyDetector",
+           "fit_orientation", "novelty_statistics", "rotated_frames"]
 
 # The share of training frames kept as normal; chosen on the development world and the
 # photographs' train split (see DEVELOPERS.md).
@@ -71,7 +76,12 @@ STATISTICS = {
     "roughness_x": "both",
     "roughness_y": "both",
     "upright": "low",
+    "orientation": "high",
 }
+
+# L2 penalty of the orientation regression (scikit-learn's C); chosen on the development
+# world (see DEVELOPERS.md).
+ORIENTATION_C = 0.1
 
 # Floors: a uniform frame has zero variance and no detail, and its log contrast and
 # roughness must still be finite (it scores as novel on contrast).
@@ -88,7 +98,65 @@ def rotated_frames(tiny):
     return np.ascontiguousarray(T.reshape(len(T), 24, 32)[:, ::-1, ::-1]).reshape(-1, 768)
 
 
-def novelty_statistics(tiny, whiten, dbn, whitened=None):
+def _both_orientations(flat, whiten, whitened):
+    """The whitened frames followed by their rotated copies, (2n, 768)."""
+    n = len(flat)
+    if whitened is None:
+        return np.concatenate([whiten(flat), whiten(rotated_frames(flat))])
+    if len(whitened) == n:
+        return np.concatenate([whitened, whiten(rotated_frames(flat))])
+    return whitened
+
+
+def _first_layer(dbn):
+    return getattr(dbn, "layers_", dbn)[0]
+
+
+def _orientation_pairs(flat, whiten, dbn, whitened=None):
+    """``h(v) - h(v')`` of each frame (hidden probabilities of the first RBM of the frame
+    and of its rotated copy), (n, n_hidden), and the free energies of both, (2n,)."""
+    layer = _first_layer(dbn)
+    V = np.asarray(_both_orientations(flat, whiten, whitened), dtype=layer.components_.dtype)
+    X = layer._hidden_input(V)                                         # (2n, n_hidden)
+    F = layer._free_energy(V, hidden_input=X)                          # (2n,)
+    H = expit(X, out=X)
+    n = len(flat)
+    return H[:n] - H[n:], F
+
+
+def fit_orientation(tiny, whiten, dbn, C=ORIENTATION_C):
+    """Weights of the ``orientation`` statistic, learned from upright training frames.
+
+    A logistic regression without intercept tells each frame ``x`` from its rotated copy
+    by ``P(x is upside down) = sigmoid(w . (h(x) - h(x')))``, ``x'`` the rotated ``x``
+    and ``h`` the first RBM's hidden probabilities of the whitened frame: trained on the
+    frames (label 0) and their rotated copies (label 1), whose pair differences are each
+    other's negatives. Self-supervised: no labels, the rotation makes them. The rooms'
+    up/down structure (floor below, ceiling lights above) is what it learns.
+
+    Parameters
+    ----------
+    tiny : ndarray of shape (n, 768) or (n, 24, 32)
+        Upright training frames, float in [0, 1].
+    whiten, dbn
+        As for :func:`novelty_statistics`.
+    C : float, default=ORIENTATION_C
+        Inverse L2 penalty (scikit-learn's ``C``).
+
+    Returns
+    -------
+    ndarray of shape (n_hidden,), float64
+    """
+    from sklearn.linear_model import LogisticRegression
+
+    flat = np.asarray(tiny, dtype=np.float32).reshape(-1, 768)
+    D = _orientation_pairs(flat, whiten, dbn)[0].astype(np.float64)       # (n, n_hidden)
+    y = np.r_[np.zeros(len(D)), np.ones(len(D))]
+    model = LogisticRegression(C=C, fit_intercept=False, max_iter=1000)
+    return model.fit(np.concatenate([D, -D]), y).coef_[0].copy()
+
+
+def novelty_statistics(tiny, whiten, dbn, whitened=None, orientation=None):
     """The statistics of :data:`STATISTICS` for each frame, columns in that order.
 
     Parameters
@@ -98,26 +166,22 @@ def novelty_statistics(tiny, whiten, dbn, whitened=None):
     whiten : callable
         The fitted whitening, (n, 768) -> (n, 768) (e.g. ``ZCAWhitening.transform``).
     dbn : tinyplaces.DBN
-        A fitted DBN (its first two layers are read) or a list of fitted RBM layers.
+        A fitted DBN (its first layer is read) or a list of fitted RBM layers.
     whitened : ndarray of shape (n, 768) or (2n, 768), or None
         What the caller has whitened already: ``whiten(tiny)``, or ``whiten`` of the
         frames followed by their :func:`rotated_frames` (saves the products).
+    orientation : ndarray of shape (n_hidden,) or None
+        The weights of :func:`fit_orientation`; None: the ``orientation`` column is 0.
 
     Returns
     -------
-    ndarray of shape (n, 7), float64
+    ndarray of shape (n, 8), float64
     """
     flat = np.asarray(tiny, dtype=np.float32).reshape(-1, 768)            # (n, 768)
     n = len(flat)
-    if whitened is None:
-        V = np.concatenate([whiten(flat), whiten(rotated_frames(flat))])  # (2n, 768)
-    elif len(whitened) == n:
-        V = np.concatenate([whitened, whiten(rotated_frames(flat))])
-    else:
-        V = whitened
-    layer = getattr(dbn, "layers_", dbn)[0]
-    F = layer._free_energy(np.asarray(V, dtype=layer.components_.dtype))  # (2n,)
+    D, F = _orientation_pairs(flat, whiten, dbn, whitened)
     f1, upside = F[:n], F[:n] - F[n:]
+    orient = np.zeros(n) if orientation is None else D.astype(np.float64) @ orientation
     # the frame's own statistics, in few calls (a robot classifies one frame at a time)
     x = flat.astype(np.float64)
     mean = x.sum(axis=1) / 768
@@ -130,7 +194,8 @@ def novelty_statistics(tiny, whiten, dbn, whitened=None):
     rough_x = np.log(detail(T[:, :, 1:] - T[:, :, :-1]) / detail(T[:, :, 2:] - T[:, :, :-2]))
     rough_y = np.log(detail(T[:, 1:] - T[:, :-1]) / detail(T[:, 2:] - T[:, :-2]))
     upright = (x @ _TOP_MINUS_BOTTOM) / np.sqrt(var)
-    return np.column_stack([f1, upside, mean, 0.5 * np.log(var), rough_x, rough_y, upright])
+    return np.column_stack([f1, upside, mean, 0.5 * np.log(var), rough_x, rough_y, upright,
+                            orient])
 
 
 class NoveltyDetector(BaseEstimator):
@@ -169,7 +234,7 @@ class NoveltyDetector(BaseEstimator):
     >>> det = NoveltyDetector().fit(S)
     >>> float(det.predict(S).mean())             # novel training frames: 1 - quantile
     0.01
-    >>> bool(det.predict(S[:1] + [[9, 0, 0, 0, 0, 0, 0]])[0])   # a huge free energy
+    >>> bool(det.predict(S[:1] + [[9, 0, 0, 0, 0, 0, 0, 0]])[0])   # a huge free energy
     True
     """
 
@@ -192,10 +257,12 @@ class NoveltyDetector(BaseEstimator):
                              f"{S.shape}.")
         if fitted:
             check_is_fitted(self, "novelty_threshold_")
+            # a detector saved before the later statistics existed scores the first ones
+            S = S[:, :len(self.center_)]
         return S
 
     def fit(self, S, y=None):
-        """Fit the standardisation and the cut on training statistics ``S`` (n, 7)."""
+        """Fit the standardisation and the cut on training statistics ``S`` (n, 8)."""
         validate_parameter_constraints(self._parameter_constraints, self.get_params(),
                                        caller_name=type(self).__name__)
         names = list(STATISTICS)
@@ -226,7 +293,7 @@ class NoveltyDetector(BaseEstimator):
         return self
 
     def _z(self, S):
-        """Per statistic, how far beyond normal on its novel side(s); (n, 7)."""
+        """Per statistic, how far beyond normal on its novel side(s); (n, 8)."""
         d = S - self.center_
         return np.maximum(d / self.scale_high_, -d / self.scale_low_)
 

@@ -44,6 +44,7 @@ from tinyplaces.recognition.decision import DEFAULT_THRESHOLD, decide, mark_nove
 from tinyplaces.recognition.novelty import (
     DEFAULT_QUANTILE,
     NoveltyDetector,
+    fit_orientation,
     novelty_statistics,
     rotated_frames,
 )
@@ -234,6 +235,10 @@ class PlaceRecognizer(ClassifierMixin, TransformerMixin, BaseEstimator):
         for the novelty model alone (the classifier does not see it).
     novelty_whitening_ : ZCAWhitening
         With ``features="cnn"`` only: the novelty model's own whitening.
+    novelty_orientation_ : ndarray of shape (n_hidden_1,)
+        The weights of the novelty model's upside-down regression
+        (:func:`~tinyplaces.recognition.novelty.fit_orientation`, on the frames the
+        novelty model's DBN learned). A model saved before it existed has none.
     n_iter_ : int or ndarray of shape (1,)
         Iterations the classifier's solver ran (its ``n_iter_``; bounded by
         ``max_iter``). The DBN's epochs are ``n_iter``.
@@ -405,7 +410,8 @@ class PlaceRecognizer(ClassifierMixin, TransformerMixin, BaseEstimator):
         self.pipeline_ = pipe
         if self.features != "cnn":
             self._whitening32()   # computed once here, so that predicting changes nothing
-        for name in ("novelty_", "novelty_dbn_", "novelty_whitening_"):
+        for name in ("novelty_", "novelty_dbn_", "novelty_whitening_",
+                     "novelty_orientation_"):
             if hasattr(self, name):
                 delattr(self, name)
         if tiny.shape[1] == 768:   # tiny images (a contract test's stand-in gives others)
@@ -576,15 +582,20 @@ class PlaceRecognizer(ClassifierMixin, TransformerMixin, BaseEstimator):
                    else self.whitening_params)).fit(T)
         if "dbn" not in self.pipeline_.named_steps:
             self.novelty_dbn_ = self._make_dbn().fit(self._novelty_whiten(T))
+        self.novelty_orientation_ = fit_orientation(T, self._novelty_whiten,
+                                                    self._novelty_dbn())
 
     def _novelty_whiten(self, T):
         if "whiten" in self.pipeline_.named_steps:
             return self._whiten(T)
         return self.novelty_whitening_.transform(T).astype(np.float32, copy=False)
 
+    def _novelty_dbn(self):
+        return getattr(self, "novelty_dbn_", None) or self.pipeline_.named_steps["dbn"]
+
     def _novelty_statistics(self, T, W=None):
-        dbn = getattr(self, "novelty_dbn_", None) or self.pipeline_.named_steps["dbn"]
-        return novelty_statistics(T, self._novelty_whiten, dbn, whitened=W)
+        return novelty_statistics(T, self._novelty_whiten, self._novelty_dbn(), whitened=W,
+                                  orientation=getattr(self, "novelty_orientation_", None))
 
     def novelty_score(self, X):
         """How unlike the training frames each frame is (higher: less like them); frames
