@@ -7,7 +7,7 @@ from scipy.special import softmax
 from tinyplaces import PlaceRecognizer, load, save
 from tinyplaces.recognition import decide
 from tinyplaces.recognition.calibration import TemperatureScaling, held_out_blocks
-from tinyplaces.recognition.novelty import novelty_statistics
+from tinyplaces.recognition.novelty import fit_orientation, novelty_statistics
 
 SMALL = {"hidden_layer_sizes": (24, 12), "n_iter": 3, "random_state": 0,
          "whitening_params": {"epsilon": 0.1}}
@@ -152,3 +152,49 @@ def test_novelty_under_the_cnn_with_a_density_of_its_own(tmp_path):
     assert rec.predict(white, novelty=True).tolist() == ["novel"]
     back = load(save(rec, tmp_path / "cnn.safetensors"))
     np.testing.assert_allclose(back.novelty_score(X), rec.novelty_score(X), rtol=1e-6)
+
+
+def test_block_folds_partition_each_run_into_contiguous_blocks():
+    from tinyplaces.recognition.calibration import block_folds
+
+    fold = block_folds([1000, 1, 1, 1, 500], n_folds=5, n_blocks=20)
+    assert fold.shape == (1503,) and set(fold.tolist()) == set(range(5))
+    run = fold[:1000]
+    for k in range(5):
+        m = run == k
+        assert m.sum() == 200
+        assert np.count_nonzero(np.diff(m.astype(int)) == 1) + m[0] == 20   # 20 blocks
+    assert fold[1000:1003].tolist() == [0, 1, 2]             # photographs in turn
+    assert np.bincount(fold[1003:], minlength=5).tolist() == [100] * 5
+
+
+def test_small_training_sets_cross_fit_the_novelty_cut():
+    from sklearn.base import clone
+    from sklearn.pipeline import Pipeline
+
+    from tinyplaces.recognition.calibration import block_folds
+    from tinyplaces.recognition.novelty import NoveltyDetector
+
+    X, _, _ = room_runs(n_per=50, seed=6)                     # 300 frames: no hold-out
+    rec = PlaceRecognizer(**SMALL).fit_features(X)
+    assert rec.pipeline_[1].n_samples_seen_ == 300              # features see them all
+    fold = block_folds([300])
+    S = np.empty((300, rec.novelty_.center_.size))
+    for k in range(5):                                          # by hand: 5 alphabets
+        part = clone(rec)
+        pipe = Pipeline(part._make_feature_steps() + [("head", part._make_head())])
+        pipe[1:-1].fit(X.reshape(300, -1)[fold != k])
+        part.pipeline_ = pipe
+        dbn = pipe.named_steps["dbn"]
+        w = fit_orientation(X[fold != k], part._whiten, dbn)
+        S[fold == k] = novelty_statistics(X[fold == k], part._whiten, dbn, orientation=w)
+    want = NoveltyDetector().fit(S)
+    assert rec.novelty_threshold_ == pytest.approx(want.novelty_threshold_)
+    np.testing.assert_allclose(rec.novelty_.center_, want.center_)
+    # new frames like the training frames are called novel near 1 - quantile; the cut
+    # on the DBN's own training frames calls far more of them novel
+    new, _, _ = room_runs(n_per=100, seed=7)
+    own = NoveltyDetector().fit(rec._novelty_statistics(X))
+    rate, own_rate = rec.is_novel(new).mean(), own.predict(rec._novelty_statistics(new)).mean()
+    assert rate <= 0.04, (rate, own_rate)
+    assert own_rate > 2 * rate, (rate, own_rate)

@@ -230,6 +230,43 @@ def held_out_blocks(lengths, fraction=0.2, n_blocks=20, gap=0):
     return held, ~(held | dropped)
 
 
+def block_folds(lengths, n_folds=5, n_blocks=20):
+    """Cross-fitting folds of time-contiguous blocks: the fold of every frame.
+
+    Each sequence is cut into ``n_blocks`` equal spans and each span into ``n_folds``
+    equal parts; the ``k``-th part of every span is in fold ``k``, so that each fold is
+    ``n_blocks`` contiguous blocks spread over the run (as :func:`held_out_blocks`), and
+    the folds partition the frames. Sequences of one frame (photographs) go to the folds
+    in turn.
+
+    Parameters
+    ----------
+    lengths : array-like of int
+        Sequence lengths, in the order of the frames.
+    n_folds : int, default=5
+    n_blocks : int, default=20
+
+    Returns
+    -------
+    ndarray of int64, shape (sum(lengths),)
+        Fold of each frame, in ``0 .. n_folds - 1``.
+    """
+    lengths = np.asarray(lengths, dtype=np.int64)
+    fold = np.empty(int(lengths.sum()), dtype=np.int64)
+    start, single = 0, 0
+    for m in lengths:
+        if m == 1:
+            fold[start], single = single % n_folds, single + 1
+        else:
+            p = np.arange(m)
+            span = p * n_blocks // m                                # span of each frame
+            lo = span * m // n_blocks
+            hi = (span + 1) * m // n_blocks
+            fold[start:start + m] = (p - lo) * n_folds // np.maximum(hi - lo, 1)
+        start += m
+    return fold
+
+
 def head_logits(head, F):
     """The logits of a fitted softmax head (scikit-learn ``LogisticRegression``) on
     features ``F``, (n, n_classes): for two classes, whose model has one logit ``z``,

@@ -32,17 +32,22 @@ from numbers import Integral, Real
 
 import numpy as np
 from scipy.special import softmax
-from sklearn.base import BaseEstimator, ClassifierMixin, TransformerMixin
+from sklearn.base import BaseEstimator, ClassifierMixin, TransformerMixin, clone
 from sklearn.pipeline import Pipeline
 from sklearn.preprocessing import StandardScaler
 from sklearn.utils.validation import check_is_fitted, column_or_1d
 
 from tinyplaces._validation import Interval, StrOptions, validate_parameter_constraints
 from tinyplaces.exceptions import InputError
-from tinyplaces.recognition.calibration import fit_with_temperature, held_out_blocks
+from tinyplaces.recognition.calibration import (
+    block_folds,
+    fit_with_temperature,
+    held_out_blocks,
+)
 from tinyplaces.recognition.decision import DEFAULT_THRESHOLD, decide, mark_novel
 from tinyplaces.recognition.novelty import (
     DEFAULT_QUANTILE,
+    STATISTICS,
     NoveltyDetector,
     fit_orientation,
     novelty_statistics,
@@ -103,6 +108,8 @@ _SVM_INTERCEPT_SCALING = 100.0
 # fewest frames for which it is done (see PlaceRecognizer.fit_features).
 _NOVELTY_HELD_OUT = 0.1
 _NOVELTY_MIN_FRAMES = 1000
+# Below it, the number of cross-fitting folds of the novelty model.
+_NOVELTY_FOLDS = 5
 
 
 def make_head(head="softmax", *, C=None, max_iter=1000, random_state=None):
@@ -396,32 +403,55 @@ class PlaceRecognizer(ClassifierMixin, TransformerMixin, BaseEstimator):
         quantile of frames the DBN has not learned (on photographs the DBN's free energy
         of its own training frames is lower than of new ones, and the cut fitted on them
         called 4.5 % of new photographs novel at the 0.99 quantile). With fewer than
-        1,000 frames everything is learned on all of them.
+        1,000 frames the features are learned on all of them and the novelty model is
+        cross-fitted: 5 more whitenings and DBNs, each learned without one fold of
+        :func:`~tinyplaces.recognition.calibration.block_folds`, give the statistics of
+        that fold (10 % of 1,000 frames is the fewest held out; fewer would make the
+        0.99 quantile that of a handful of frames).
 
         Any previously fitted classifier is dropped: call :meth:`fit_head` next.
         """
         self._validate()
-        steps = self._make_feature_steps() + [("head", self._make_head())]
-        pipe = Pipeline(steps)
+        pipe = Pipeline(self._make_feature_steps() + [("head", self._make_head())])
         tiny = pipe[0].fit_transform(X)          # (n, 768), decoded once for both
         held = self._novelty_held_out(X, tiny)   # (n,) bool
+        for name in ("novelty_", "novelty_dbn_", "novelty_whitening_",
+                     "novelty_orientation_", "classes_", "n_iter_"):
+            if hasattr(self, name):   # a classifier of earlier features no longer applies
+                delattr(self, name)
+        self._fit_alphabet(pipe, tiny[~held])
+        if tiny.shape[1] == 768:   # tiny images (a contract test's stand-in gives others)
+            S = (self._novelty_statistics(tiny[held]) if held.any()
+                 else self._cross_fitted_statistics(X, tiny))
+            self.novelty_ = NoveltyDetector(quantile=self.novelty_quantile).fit(S)
+        return self
+
+    def _fit_alphabet(self, pipe, T):
+        """Fit the feature steps of ``pipe`` (after its tiny-image step) and the novelty
+        model's density on tiny images ``T``; ``pipe`` becomes ``pipeline_``."""
         if len(pipe) > 2:                        # whitening (, DBN), scaling; not the CNN
-            pipe[1:-1].fit(tiny[~held])
+            pipe[1:-1].fit(T)
         self.pipeline_ = pipe
         if self.features != "cnn":
             self._whitening32()   # computed once here, so that predicting changes nothing
-        for name in ("novelty_", "novelty_dbn_", "novelty_whitening_",
-                     "novelty_orientation_"):
-            if hasattr(self, name):
-                delattr(self, name)
-        if tiny.shape[1] == 768:   # tiny images (a contract test's stand-in gives others)
-            self._fit_density(tiny[~held])
-            self.novelty_ = NoveltyDetector(quantile=self.novelty_quantile).fit(
-                self._novelty_statistics(tiny[held] if held.any() else tiny))
-        for name in ("classes_", "n_iter_"):  # a classifier of earlier features no longer
-            if hasattr(self, name):           # applies
-                delattr(self, name)
-        return self
+        if T.shape[1] == 768:
+            self._fit_density(T)
+
+    def _cross_fitted_statistics(self, X, tiny):
+        """Novelty statistics of every frame under an alphabet learned without its fold
+        (:func:`~tinyplaces.recognition.calibration.block_folds`), (n, n_statistics);
+        with fewer than two frames a fold, those of the fitted alphabet."""
+        n = len(tiny)
+        if n < 2 * _NOVELTY_FOLDS:
+            return self._novelty_statistics(tiny)
+        fold = block_folds(check_lengths(_lengths_of(X, None), n), n_folds=_NOVELTY_FOLDS)
+        S = np.empty((n, len(STATISTICS)))
+        for k in range(_NOVELTY_FOLDS):
+            part = clone(self)
+            part._fit_alphabet(Pipeline(part._make_feature_steps()
+                                        + [("head", part._make_head())]), tiny[fold != k])
+            S[fold == k] = part._novelty_statistics(tiny[fold == k])
+        return S
 
     @staticmethod
     def _novelty_held_out(X, tiny):
