@@ -6,7 +6,7 @@ import json
 import numpy as np
 import pytest
 from protocol_world import FAST_DBN, ROOMS
-from scipy.special import softmax
+from scipy.special import logsumexp, softmax
 from sklearn.metrics import roc_auc_score
 
 from tinyplaces.datasets import run_lengths
@@ -105,16 +105,28 @@ def test_openset_auroc_by_hand(protocol_run):
         tiny[train[labels[train] != "KT"]])
     T = tiny.reshape(len(tiny), -1)
     F, s = rec.transform(T), rec.novelty_score(T)
-    aucs, peers = [], []
+    aucs, peers, energies, mahas = [], [], [], []
     for cell in cells:
         tr = cell["train"][labels[cell["train"]] != "KT"]
         te = np.concatenate([r for _, _, r in cell["tests"]])
-        P = make_head("softmax", C=0.1).fit(F[tr], labels[tr]).predict_proba(F[te])
+        head = make_head("softmax", C=0.1).fit(F[tr], labels[tr])
+        P = head.predict_proba(F[te])
         aucs.append(roc_auc_score(labels[te] == "KT", s[te]))
         peers.append(roc_auc_score(labels[te] == "KT", 1 - P.max(1)))
+        z = head.decision_function(F[te]).reshape(len(te), -1)
+        z = np.column_stack([np.zeros(len(z)), z]) if z.shape[1] == 1 else z
+        energies.append(roc_auc_score(labels[te] == "KT", -logsumexp(z, axis=1)))
+        mus = {c: F[tr][labels[tr] == c].mean(0) for c in np.unique(labels[tr])}
+        R = F[tr] - np.stack([mus[c] for c in labels[tr]])
+        Sinv = np.linalg.pinv(R.T @ R / len(tr) + 1e-6 * np.eye(F.shape[1]))
+        d = np.min([np.einsum("ni,ij,nj->n", F[te] - m, Sinv, F[te] - m)
+                    for m in mus.values()], axis=0)
+        mahas.append(roc_auc_score(labels[te] == "KT", d))
     assert room["n_cells"] == len(cells)
     assert room["auroc"] == pytest.approx(np.mean(aucs))
     assert room["auroc_max_softmax"] == pytest.approx(np.mean(peers))
+    assert room["auroc_energy"] == pytest.approx(np.mean(energies))
+    assert room["auroc_mahalanobis"] == pytest.approx(np.mean(mahas), abs=1e-6)
     assert results["mean"]["auroc_gain"] == pytest.approx(np.mean(aucs) - np.mean(peers))
     n_kt = sum((labels[np.concatenate([r for _, _, r in c["tests"]])] == "KT").sum()
                for c in cells)

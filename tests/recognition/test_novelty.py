@@ -193,3 +193,31 @@ def test_detector_of_fewer_statistics_scores_the_first_ones():
     got = old.score_samples(S)
     np.testing.assert_allclose(got, full._z(S)[:, :-1].max(axis=1))
     assert old.explain(S[:3]).tolist() == [NAMES[k] for k in full._z(S[:3])[:, :-1].argmax(1)]
+
+
+def test_energy_score_is_the_negative_logsumexp():
+    z = np.random.default_rng(4).standard_normal((6, 3)) * 3
+    want = [-np.log(sum(np.exp(v) for v in row)) for row in z]
+    from tinyplaces.recognition.novelty import energy_score
+
+    np.testing.assert_allclose(energy_score(z), want)
+    np.testing.assert_allclose(energy_score(z, temperature=2.0),
+                               [-2 * np.log(sum(np.exp(v / 2) for v in row)) for row in z])
+
+
+def test_class_mahalanobis_against_the_brute_force_formula():
+    from tinyplaces.recognition.novelty import ClassMahalanobis
+
+    rng = np.random.default_rng(5)
+    y = np.repeat(["a", "b", "c"], 40)
+    F = rng.standard_normal((120, 4)) @ rng.standard_normal((4, 4)) + \
+        np.repeat(rng.standard_normal((3, 4)) * 3, 40, axis=0)
+    model = ClassMahalanobis(ridge=0.0).fit(F, y)
+    mus = {c: F[y == c].mean(axis=0) for c in "abc"}
+    S = sum(np.outer(f - mus[c], f - mus[c]) for f, c in zip(F, y, strict=True)) / 120
+    Sinv = np.linalg.inv(S)
+    X = rng.standard_normal((7, 4)) * 2
+    want = [min((x - mus[c]) @ Sinv @ (x - mus[c]) for c in "abc") for x in X]
+    np.testing.assert_allclose(model.score_samples(X), want, rtol=1e-8)
+    with pytest.raises(InputError, match="one label a frame"):
+        ClassMahalanobis().fit(F, y[:-1])

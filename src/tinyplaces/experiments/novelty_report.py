@@ -104,13 +104,18 @@ def novelty_lines(results):
         lines += ["### Open set: leave one room out", "",
                   "Alphabet, novelty model and softmax learned without the room; its test "
                   "frames are the novel ones. AUROC of the novelty score against the peer's "
-                  "score (1 - max softmax), per room the mean over cells; 'new runs': only "
-                  "the test runs the alphabet never saw.", "",
-                  "| room left out | AUROC novelty | AUROC max-softmax | new runs: novelty "
+                  "score (1 - max softmax) and two more scores that know the classes "
+                  "(energy of the logits, Mahalanobis distance to the nearest class mean "
+                  "in the softmax's features), per room the mean over cells; 'new runs': "
+                  "only the test runs the alphabet never saw.", "",
+                  "| room left out | AUROC novelty | AUROC max-softmax | energy | "
+                  "Mahalanobis | new runs: novelty "
                   "| new runs: max-softmax | room called novel | known called novel | "
-                  "known accuracy | at the cut |", "|---|---|---|---|---|---|---|---|---|"]
+                  "known accuracy | at the cut |", "|---|---|---|---|---|---|---|---|---|---|---|"]
         for room, r in list(op["per_room"].items()) + [("**mean**", m)]:
             lines.append(f"| {room} | {_num(r['auroc'])} | {_num(r['auroc_max_softmax'])} | "
+                         f"{_num(r.get('auroc_energy'))} | "
+                         f"{_num(r.get('auroc_mahalanobis'))} | "
                          f"{_num(r['auroc_new_runs'])} | "
                          f"{_num(r['auroc_max_softmax_new_runs'])} | "
                          f"{_pct(r['novel_called_novel'])} | {_pct(r['known_called_novel'])} "

@@ -10,7 +10,10 @@ For every room ``R`` of the data (a category: ``CR``, ``2PO``, ...):
    novel ones, the other rooms' frames the known ones.
 3. Measured per cell and averaged per room: the AUROC of separating novel from known
    frames by :meth:`PlaceRecognizer.novelty_score` and by the peer's score, one minus
-   the top softmax probability (Hendrycks & Gimpel 2017); at the recognizer's cut, the
+   the top softmax probability (Hendrycks & Gimpel 2017), and by two scores that know
+   the classes, in the softmax's features: the energy of its logits (Liu et al. 2020)
+   and the Mahalanobis distance to the nearest class mean with a shared covariance (Lee
+   et al. 2018); at the recognizer's cut, the
    share of ``R``'s frames called novel, the share of known frames called novel, and the
    accuracy on the known rooms when novel answers count as errors.
 
@@ -18,15 +21,18 @@ The AUROC is also given on the test runs the alphabet never saw (the protocol le
 the other illuminations' training runs, unlabelled, which makes known frames look more
 familiar than a new run's).
 
-Reference: D. Hendrycks, K. Gimpel, "A baseline for detecting misclassified and
-out-of-distribution examples in neural networks", ICLR 2017.
+References: D. Hendrycks, K. Gimpel, "A baseline for detecting misclassified and
+out-of-distribution examples in neural networks", ICLR 2017; those of
+:mod:`tinyplaces.recognition.novelty` for the energy and Mahalanobis scores.
 """
 
 import numpy as np
 from sklearn.metrics import roc_auc_score
 
 from tinyplaces._progress import report
+from tinyplaces.recognition.calibration import head_logits
 from tinyplaces.recognition.decision import DEFAULT_THRESHOLD
+from tinyplaces.recognition.novelty import ClassMahalanobis, energy_score
 from tinyplaces.recognition.recognizer import DEFAULT_C, PlaceRecognizer, make_head
 
 __all__ = ["run_openset"]
@@ -114,6 +120,8 @@ def run_openset(tiny, labels, cells, *, rooms=None, hidden_layer_sizes=(256, 128
             head = make_head("softmax", C=C, max_iter=max_iter).fit(F[tr], labels[tr])
             P = head.predict_proba(F[te])
             msp = 1 - P.max(axis=1)
+            energy = energy_score(head_logits(head, F[te]))
+            maha = ClassMahalanobis().fit(F[tr], labels[tr]).score_samples(F[te])
             known = ~is_novel_room
             right = head.classes_[P.argmax(axis=1)] == labels[te]
             new_run = ~seen[te]
@@ -124,6 +132,8 @@ def run_openset(tiny, labels, cells, *, rooms=None, hidden_layer_sizes=(256, 128
                 "auroc_max_softmax": _auroc(is_novel_room, msp),
                 "auroc_new_runs": _auroc(is_novel_room[new_run], score[te][new_run]),
                 "auroc_max_softmax_new_runs": _auroc(is_novel_room[new_run], msp[new_run]),
+                "auroc_energy": _auroc(is_novel_room, energy),
+                "auroc_mahalanobis": _auroc(is_novel_room, maha),
                 "novel_called_novel": float(novel_all[te][is_novel_room].mean()),
                 "known_called_novel": float(novel_all[te][known].mean()),
                 "known_accuracy": float(right[known].mean()),

@@ -48,20 +48,25 @@ G. E. Hinton, "A practical guide to training restricted Boltzmann machines", UTM
 2010-003, 2010 (free energy). A. Hasasneh, E. Frenoux, P. Tarroux, ICINCO 2012.
 D. Hendrycks, K. Gimpel, "A baseline for detecting misclassified and out-of-distribution
 examples in neural networks", ICLR 2017 (the max-softmax score compared with).
+K. Lee, K. Lee, H. Lee, J. Shin, "A simple unified framework for detecting
+out-of-distribution samples and adversarial attacks", NeurIPS 2018
+(:class:`ClassMahalanobis`). W. Liu, X. Wang, J. Owens, Y. Li, "Energy-based
+out-of-distribution detection", NeurIPS 2020 (:func:`energy_score`).
 """
 
 from numbers import Real
 
 import numpy as np
-from scipy.special import expit
+from scipy.special import expit, logsumexp
 from sklearn.base import BaseEstimator
 from sklearn.utils.validation import check_is_fitted
 
 from tinyplaces._validation import Interval, validate_parameter_constraints
 from tinyplaces.exceptions import InputError
 
-__all__ = ["DEFAULT_QUANTILE", "ORIENTATION_C", "STATISTICS", "NoveltyDetector",
-           "fit_orientation", "novelty_statistics", "rotated_frames"]
+__all__ = ["DEFAULT_QUANTILE", "ORIENTATION_C", "STATISTICS", "ClassMahalanobis",
+           "NoveltyDetector", "energy_score", "fit_orientation", "novelty_statistics",
+           "rotated_frames"]
 
 # The share of training frames kept as normal; chosen on the development world and the
 # photographs' train split (see DEVELOPERS.md).
@@ -312,3 +317,71 @@ class NoveltyDetector(BaseEstimator):
     def explain(self, S):
         """The name of each frame's most unusual statistic; shape (n,)."""
         return np.asarray(self.statistic_names_)[self._z(self._check(S)).argmax(axis=1)]
+
+
+def energy_score(logits, temperature=1.0):
+    """The negative free energy of a classifier's logits as a novelty score (Liu et al.
+    2020): ``-T log sum_k exp(z_k / T)``, higher for frames the classifier gives less
+    evidence for any class; shape (n,).
+
+    Parameters
+    ----------
+    logits : ndarray of shape (n, n_classes)
+    temperature : float, default=1.0
+    """
+    z = np.asarray(logits, dtype=np.float64)
+    return -temperature * logsumexp(z / temperature, axis=1)
+
+
+class ClassMahalanobis(BaseEstimator):
+    """Class-conditional Gaussians with one shared covariance (Lee et al. 2018): a frame's
+    novelty is its squared Mahalanobis distance to the nearest class mean,
+
+        score(f) = min_c (f - mu_c)^T S^{-1} (f - mu_c),
+        S = 1/n sum_i (f_i - mu_{y_i}) (f_i - mu_{y_i})^T + ridge * I
+
+    (the within-class scatter of the training features; ``ridge`` keeps it invertible).
+
+    Parameters
+    ----------
+    ridge : float, default=1e-6
+
+    Attributes
+    ----------
+    classes_ : ndarray of shape (n_classes,)
+    means_ : ndarray of shape (n_classes, n_features)
+    precision_ : ndarray of shape (n_features, n_features)
+        ``S^{-1}``.
+    """
+
+    _parameter_constraints = {"ridge": [Interval(Real, 0, None, closed="left")]}
+
+    def __init__(self, ridge=1e-6):
+        self.ridge = ridge
+
+    def fit(self, F, y):
+        """Fit the class means and the shared covariance on features ``F`` (n, d) of the
+        classes ``y`` (n,)."""
+        validate_parameter_constraints(self._parameter_constraints, self.get_params(),
+                                       caller_name=type(self).__name__)
+        F = np.asarray(F, dtype=np.float64)
+        y = np.asarray(y)
+        if F.ndim != 2 or len(F) != len(y) or len(F) == 0:
+            raise InputError(f"features must be (n_frames, n_features) with one label a "
+                             f"frame; got shape {F.shape} and {len(y)} labels.")
+        self.classes_, code = np.unique(y, return_inverse=True)
+        self.means_ = np.stack([F[code == k].mean(axis=0) for k in range(len(self.classes_))])
+        R = F - self.means_[code]
+        S = R.T @ R / len(F) + self.ridge * np.eye(F.shape[1])
+        self.precision_ = np.linalg.pinv(S, hermitian=True)
+        return self
+
+    def score_samples(self, F):
+        """Squared Mahalanobis distance to the nearest class mean; shape (n,)."""
+        check_is_fitted(self, "precision_")
+        F = np.asarray(F, dtype=np.float64)
+        FP = F @ self.precision_                                         # (n, d)
+        MP = self.means_ @ self.precision_                               # (k, d)
+        d = (np.einsum("nd,nd->n", FP, F)[:, None] - 2 * FP @ self.means_.T
+             + np.einsum("kd,kd->k", MP, self.means_)[None])             # (n, k)
+        return np.maximum(d.min(axis=1), 0)
