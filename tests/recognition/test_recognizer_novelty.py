@@ -166,6 +166,12 @@ def test_block_folds_partition_each_run_into_contiguous_blocks():
         assert np.count_nonzero(np.diff(m.astype(int)) == 1) + m[0] == 20   # 20 blocks
     assert fold[1000:1003].tolist() == [0, 1, 2]             # photographs in turn
     assert np.bincount(fold[1003:], minlength=5).tolist() == [100] * 5
+    short = block_folds([36, 36, 3])                  # spans of 1-2 frames: fewer spans
+    assert short.max() == 4 and np.bincount(short[:36], minlength=5).min() >= 7
+    odd = block_folds([1013])                          # spans of unequal lengths
+    assert odd.max() == 4 and np.bincount(odd).min() >= 200
+    assert short[36:72].tolist() == short[:36].tolist()
+    assert short[72:].tolist() == [0, 1, 2]
 
 
 def test_small_training_sets_cross_fit_the_novelty_cut():

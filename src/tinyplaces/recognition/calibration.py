@@ -233,11 +233,13 @@ def held_out_blocks(lengths, fraction=0.2, n_blocks=20, gap=0):
 def block_folds(lengths, n_folds=5, n_blocks=20):
     """Cross-fitting folds of time-contiguous blocks: the fold of every frame.
 
-    Each sequence is cut into ``n_blocks`` equal spans and each span into ``n_folds``
-    equal parts; the ``k``-th part of every span is in fold ``k``, so that each fold is
-    ``n_blocks`` contiguous blocks spread over the run (as :func:`held_out_blocks`), and
-    the folds partition the frames. Sequences of one frame (photographs) go to the folds
-    in turn.
+    Each sequence is cut into ``n_blocks`` equal spans (fewer in a sequence shorter than
+    ``n_blocks * n_folds`` frames, so that a span has a frame for every fold) and each
+    span into ``n_folds`` equal parts; the ``k``-th part of every span is in fold ``k``,
+    so that each fold is ``n_blocks`` contiguous blocks spread over the run (as
+    :func:`held_out_blocks`), and the folds partition the frames. Frames of sequences
+    shorter than ``n_folds`` (photographs: sequences of one frame) go to the folds in
+    turn.
 
     Parameters
     ----------
@@ -255,14 +257,16 @@ def block_folds(lengths, n_folds=5, n_blocks=20):
     fold = np.empty(int(lengths.sum()), dtype=np.int64)
     start, single = 0, 0
     for m in lengths:
-        if m == 1:
-            fold[start], single = single % n_folds, single + 1
+        if m < n_folds:
+            fold[start:start + m] = (single + np.arange(m)) % n_folds
+            single += m
         else:
+            blocks = min(n_blocks, m // n_folds)
             p = np.arange(m)
-            span = p * n_blocks // m                                # span of each frame
-            lo = span * m // n_blocks
-            hi = (span + 1) * m // n_blocks
-            fold[start:start + m] = (p - lo) * n_folds // np.maximum(hi - lo, 1)
+            bounds = np.arange(blocks + 1) * m // blocks            # the spans' starts
+            span = np.searchsorted(bounds, p, side="right") - 1     # span of each frame
+            lo, hi = bounds[span], bounds[span + 1]
+            fold[start:start + m] = (p - lo) * n_folds // (hi - lo)
         start += m
     return fold
 

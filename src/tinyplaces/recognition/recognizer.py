@@ -446,7 +446,7 @@ class PlaceRecognizer(ClassifierMixin, TransformerMixin, BaseEstimator):
             return self._novelty_statistics(tiny)
         fold = block_folds(check_lengths(_lengths_of(X, None), n), n_folds=_NOVELTY_FOLDS)
         S = np.empty((n, len(STATISTICS)))
-        for k in range(_NOVELTY_FOLDS):
+        for k in np.unique(fold):
             part = clone(self)
             part._fit_alphabet(Pipeline(part._make_feature_steps()
                                         + [("head", part._make_head())]), tiny[fold != k])
