@@ -18,10 +18,13 @@ gain, gamma 2.2, then JPEG. Shapes: the internal image is (h, w, 3) float32, row
 bottom, columns left to right.
 """
 
+import functools
 import io
+import logging
 
 import numpy as np
 from PIL import Image
+from scipy.special import ndtri
 
 from tinyplaces.sim import light as lt
 from tinyplaces.sim import textures as tx
@@ -31,6 +34,23 @@ CAMERA_HEIGHT = 1.05
 N_LAYERS = 6
 EXPOSURE_TIME = 1.0 / 25.0
 KEY = 0.17
+
+logger = logging.getLogger(__name__)
+
+
+@functools.lru_cache(maxsize=1)
+def compiled():
+    """The compiled kernels (:mod:`tinyplaces.sim._kernels`), or None without numba.
+
+    Both paths give the same images (tested); the NumPy one is 3-5x slower.
+    """
+    try:
+        from tinyplaces.sim import _kernels
+    except ImportError as e:
+        logger.warning("numba not available (%s): the simulator runs its NumPy code, "
+                       "several times slower", e)
+        return None
+    return _kernels
 
 
 class Baked:
@@ -208,6 +228,32 @@ def _cast(B, sel, x, y, Dx, Dy):
 
 def render(B, x, y, heading, width, height):
     """Radiance image (height, width, 3) float32 seen from pose (x, y, heading)."""
+    return B.bank[bank_index(B, x, y, heading, width, height)]
+
+
+def bank_index(B, x, y, heading, width, height, *, kernels=True):
+    """Index into ``B.bank`` (height, width) int32 of what each pixel shows.
+
+    ``kernels=False``: the NumPy reference, whatever is installed.
+    """
+    K = compiled() if kernels else None
+    if K is None:
+        return _bank_index_numpy(B, x, y, heading, width, height)
+    idx = np.empty((height, width), np.int32)
+    f = (width / 2) / np.tan(FOV / 2)
+    # NumPy compares float32 heights with a Python float in float32
+    Hz = np.float32(B.height) if isinstance(B.height, float) else np.float64(B.height)
+    K.raycast(B.P0, B.E, B.kind, B.zb, B.zt, B.cu0, B.cmin, B.cmax, B.vmax, B.length,
+              B.opaque, B.walls, B.others, float(x), float(y), float(np.cos(heading)),
+              float(np.sin(heading)), int(width), int(height), float(f), CAMERA_HEIGHT,
+              float(B.density), float(B.height), Hz, int(B.atlas_w), int(B.grid[0]),
+              int(B.grid[1]), float(B.grid_density), float(B.floor_origin[0]),
+              float(B.floor_origin[1]), int(B.off_floor), int(B.off_ceil), int(B.off_top),
+              N_LAYERS, idx)
+    return idx
+
+
+def _bank_index_numpy(B, x, y, heading, width, height):
     f = (width / 2) / np.tan(FOV / 2)
     a = (np.arange(width) + 0.5 - width / 2) / f
     c, sn = np.cos(heading), np.sin(heading)
@@ -268,14 +314,10 @@ def render(B, x, y, heading, width, height):
         ok = hit & (t < tmin[:, None]) & (front | (kind == 1)[None, :])
         tf = np.where(ok, t, np.inf)
         k = min(N_LAYERS, tf.shape[1])
-        if tf.shape[1] > k:
-            near = np.argpartition(tf, k - 1, axis=1)[:, :k]
-        else:
-            near = np.broadcast_to(np.arange(tf.shape[1]), (width, tf.shape[1]))
+        # the k nearest, near to far; at equal depth the face listed first comes first
+        # (and is drawn last, on top)
+        near = np.argsort(tf, axis=1, kind="stable")[:, :k][:, ::-1]  # far first
         tn = np.take_along_axis(tf, near, 1)
-        order = np.argsort(-tn, axis=1)  # far first
-        near = np.take_along_axis(near, order, 1)
-        tn = np.take_along_axis(tn, order, 1)
         for j in range(k):
             tj = tn[:, j]
             valid = np.isfinite(tj)
@@ -308,17 +350,19 @@ def render(B, x, y, heading, width, height):
             m &= B.opaque[li]
             sub = idx[r0:r1][:, cidx]
             idx[r0:r1, cidx] = np.where(m, li, sub)
-    return B.bank[idx]
+    return idx
 
 
 class Camera:
     """Exposure, optics and sensor of the robot's camera; one per sequence (stateful).
 
-    ``develop(radiance, turn_rate)`` returns the 8-bit RGB image (h, w, 3) uint8.
+    ``develop(radiance, turn_rate)`` returns the 8-bit RGB image (h, w, 3) uint8;
+    ``kernels=False``: its NumPy reference, whatever is installed.
     """
 
-    def __init__(self, rng, width, height, condition):
+    def __init__(self, rng, width, height, condition, *, kernels=True):
         self.rng = rng
+        self.kernels = kernels
         self.exposure = None
         yy, xx = np.mgrid[0:height, 0:width]
         r2 = ((xx + 0.5 - width / 2) ** 2 + (yy + 0.5 - height / 2) ** 2) / (
@@ -339,35 +383,59 @@ class Camera:
             self.exposure = target
         else:  # the auto-exposure follows with a lag
             self.exposure *= (target / self.exposure) ** 0.3
-        img = rad * (np.float32(self.exposure) * self.vignette)
+        gain_map = np.float32(self.exposure) * self.vignette[..., 0]  # (h, w)
         blur = int(abs(turn_rate) * EXPOSURE_TIME * self.f)
-        if blur >= 2:
-            k = min(blur, 15)
-            cs = np.cumsum(np.pad(img, ((0, 0), (k, 0), (0, 0)), mode="edge"), axis=1)
-            img = (cs[:, k:] - cs[:, :-k]) / np.float32(k)
-        # sensor noise: shot noise (variance ~ signal) and read noise, times the gain;
-        # mostly in luminance, a little in colour
+        k = min(blur, 15) if blur >= 2 else 0
         gain = np.float32(self.exposure / 0.5)
-        y = np.clip(img[..., 1], 0.0, 1.0)
-        sigma = np.sqrt(np.float32(0.00004) + np.float32(0.0006) * y) * gain
-        h, w = y.shape
-        luma = self.rng.standard_normal((h, w), dtype=np.float32) * sigma
-        img += luma[..., None]
-        if h % 2 == 0 and w % 2 == 0:   # colour noise at half resolution, as after demosaicing
-            chroma = self.rng.standard_normal((h // 2, 1, w // 2, 1, 3), dtype=np.float32)
-            chroma *= np.float32(0.4) * sigma[::2, ::2].reshape(h // 2, 1, w // 2, 1, 1)
-            img.reshape(h // 2, 2, w // 2, 2, 3)[...] += chroma
-        # gamma 2.2 by look-up table on 12-bit linear values
-        q = np.clip(img, 0.0, 1.0)
-        q *= np.float32(4095.0)
-        return np.take(_GAMMA, q.astype(np.int16))
+        h, w = gain_map.shape
+        # sensor noise: standard normals by look-up of 16 random bits, in luminance at
+        # every pixel and in colour at half resolution (as after demosaicing)
+        n_chroma = 3 * (h // 2) * (w // 2) if h % 2 == 0 and w % 2 == 0 else 0
+        bits = np.frombuffer(self.rng.bytes(2 * (h * w + n_chroma)), np.uint16)
+        luma = bits[: h * w].reshape(h, w)
+        chroma = bits[h * w :].reshape(h // 2 if n_chroma else 0, w // 2, 3)
+        K = compiled() if self.kernels else None
+        if K is None:
+            return _develop_numpy(rad, gain_map, k, gain, luma, chroma)
+        out = np.empty((h, w, 3), np.uint8)
+        K.develop(np.ascontiguousarray(rad, np.float32), gain_map, k, gain, luma, chroma,
+                  _NORMAL, _GAMMA, out)
+        return out
+
+
+def _develop_numpy(rad, gain_map, k, gain, luma, chroma):
+    """The pixel work of :meth:`Camera.develop` in NumPy (the kernels' reference)."""
+    img = rad * gain_map[..., None]
+    if k:  # horizontal motion blur: a box over k columns
+        cs = np.cumsum(np.pad(img, ((0, 0), (k, 0), (0, 0)), mode="edge"), axis=1)
+        img = (cs[:, k:] - cs[:, :-k]) / np.float32(k)
+    # shot noise (variance ~ signal) and read noise, times the gain
+    y = np.clip(img[..., 1], 0.0, 1.0)
+    sigma = np.sqrt(np.float32(0.00004) + np.float32(0.0006) * y) * gain
+    img += (_NORMAL[luma] * sigma)[..., None]
+    if chroma.size:
+        h, w = sigma.shape
+        c = _NORMAL[chroma] * (np.float32(0.4) * sigma[::2, ::2])[..., None]
+        img.reshape(h // 2, 2, w // 2, 2, 3)[...] += c[:, None, :, None, :]
+    # gamma 2.2 by look-up table on 12-bit linear values
+    q = np.clip(img, 0.0, 1.0)
+    q *= np.float32(4095.0)
+    return np.take(_GAMMA, q.astype(np.int16))
 
 
 _GAMMA = (np.linspace(0.0, 1.0, 4096) ** (1.0 / 2.2) * 255.0 + 0.5).astype(np.uint8)
+_NORMAL = ndtri((np.arange(65536) + 0.5) / 65536).astype(np.float32)
+"""Standard normal quantiles of 16-bit random numbers (tails cut at 4.3 sigma)."""
 
 
 def encode_jpeg(img, size, quality=82):
     """JPEG bytes of ``img`` (h, w, 3) uint8, resized to ``size`` (width, height)."""
+    h, w = img.shape[:2]
+    K = compiled()
+    if K is not None and tuple(size) == (2 * w, 2 * h):  # Pillow's bytes, 4x faster
+        big = np.empty((2 * h, 2 * w, 3), np.uint8)
+        K.upsample2(np.ascontiguousarray(img), big)
+        img = big
     im = Image.fromarray(img, "RGB")
     if im.size != tuple(size):
         im = im.resize(tuple(size), Image.BILINEAR)

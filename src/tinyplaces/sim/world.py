@@ -41,7 +41,7 @@ from tinyplaces.sim import tour as tr
 
 logger = logging.getLogger(__name__)
 
-SIM_VERSION = 2  # bump whenever the same settings would render other bytes
+SIM_VERSION = 3  # bump whenever the same settings would render other bytes
 MANIFEST = "world.json"
 LAB_NAMES = tuple(lb.LABS)
 

@@ -1,0 +1,238 @@
+"""Compiled (numba) kernels of the ray caster and the camera model.
+
+Each kernel does, pixel by pixel, the arithmetic of its NumPy reference in
+:mod:`tinyplaces.sim.render` (``_render_numpy``, ``_develop_numpy``), in the same
+precision and the same order, so both give the same bytes (tested); the kernels only
+skip the (h, w)-sized temporaries and the work the masks of the vectorised code throw
+away. Imported lazily by :mod:`tinyplaces.sim.render` (importing numba takes a second or
+two); compiled code is cached on disk (``cache=True``).
+"""
+
+import numpy as np
+from numba import njit
+
+_OPTS = {"cache": True, "nogil": True, "error_model": "numpy"}
+
+
+@njit(**_OPTS)
+def raycast(P0, E, kind, zb, zt, cu0, cmin, cmax, vmax, length, opaque, walls, others,
+            x, y, c, sn, width, height, f, ch, d, H, Hz, atlas_w, grid_h, grid_w, fd, gox, goy,
+            off_floor, off_ceil, off_top, n_layers, idx):
+    """Fill ``idx`` (height, width) int32 with the bank index each pixel shows."""
+    half = height // 2
+    b = np.empty(height, np.float64)
+    b32 = np.empty(height, np.float32)
+    for r in range(height):
+        b[r] = (height / 2 - (r + 0.5)) / f
+        b32[r] = np.float32(b[r])
+    ch32 = np.float32(ch)
+    d32 = np.float32(d)
+    fx32 = np.float32((x - gox) * fd)
+    fy32 = np.float32((y - goy) * fd)
+    # faces not entirely behind the camera
+    nw = 0
+    for j in walls:
+        if ((P0[j, 0] - x) * c + (P0[j, 1] - y) * sn > -0.05
+                or (P0[j, 0] + E[j, 0] - x) * c + (P0[j, 1] + E[j, 1] - y) * sn > -0.05):
+            nw += 1
+    wsel = np.empty(nw, np.int64)
+    nw = 0
+    for j in walls:
+        if ((P0[j, 0] - x) * c + (P0[j, 1] - y) * sn > -0.05
+                or (P0[j, 0] + E[j, 0] - x) * c + (P0[j, 1] + E[j, 1] - y) * sn > -0.05):
+            wsel[nw] = j
+            nw += 1
+    no = 0
+    for j in others:
+        if ((P0[j, 0] - x) * c + (P0[j, 1] - y) * sn > -0.05
+                or (P0[j, 0] + E[j, 0] - x) * c + (P0[j, 1] + E[j, 1] - y) * sn > -0.05):
+            no += 1
+    osel = np.empty(no, np.int64)
+    no = 0
+    for j in others:
+        if ((P0[j, 0] - x) * c + (P0[j, 1] - y) * sn > -0.05
+                or (P0[j, 0] + E[j, 0] - x) * c + (P0[j, 1] + E[j, 1] - y) * sn > -0.05):
+            osel[no] = j
+            no += 1
+    k = min(n_layers, no)
+    lt = np.empty(n_layers, np.float64)
+    ls = np.empty(n_layers, np.float64)
+    lf = np.empty(n_layers, np.bool_)
+    lj = np.empty(n_layers, np.int64)
+    for i in range(width):
+        a = (i + 0.5 - width / 2) / f
+        Dx = c + a * sn
+        Dy = sn - a * c
+        # background: the nearest full-height wall seen from the front
+        tbest = np.inf
+        sbest = 0.0
+        jbest = -1
+        s_first = 0.0
+        for q in range(nw):
+            j = wsel[q]
+            Ex, Ey = E[j, 0], E[j, 1]
+            qx, qy = P0[j, 0] - x, P0[j, 1] - y
+            den = Dx * Ey - Dy * Ex
+            inv = 1.0 / den
+            t = (qx * Ey - qy * Ex) * inv
+            s = (qx * Dy - qy * Dx) * inv
+            if q == 0:
+                s_first = s
+            if t > 0.02 and s >= 0.0 and s <= 1.0 and np.isfinite(t) and den > 0:
+                if t < tbest:
+                    tbest, sbest, jbest = t, s, j
+        if jbest < 0:  # nothing hit: argmin of all-inf is the first face
+            tmin = 50.0
+            jbest = wsel[0]
+            sbest = s_first
+        else:
+            tmin = tbest
+        seg = jbest
+        colw = np.int64(cu0[seg] + sbest * length[seg] * d)
+        colw = min(max(colw, cmin[seg]), cmax[seg])
+        t32 = np.float32(tmin)
+        vm = np.int32(vmax[seg])
+        dxf = np.float32(Dx)
+        dyf = np.float32(Dy)
+        for r in range(height):
+            z = ch32 + b32[r] * t32
+            if r >= half and z < 0.0:
+                dd = np.float32((ch / -b[r]) * fd)
+                gx = min(max(np.int32(dd * dxf + fx32), 0), grid_w - 1)
+                gy = min(max(np.int32(dd * dyf + fy32), 0), grid_h - 1)
+                idx[r, i] = gy * grid_w + gx + off_floor
+            elif r < half and z > Hz:
+                dd = np.float32((H - ch) / b[r] * fd)
+                gx = min(max(np.int32(dd * dxf + fx32), 0), grid_w - 1)
+                gy = min(max(np.int32(dd * dyf + fy32), 0), grid_h - 1)
+                idx[r, i] = gy * grid_w + gx + off_ceil
+            else:
+                v = min(max(np.int32(z * d32), 0), vm)
+                idx[r, i] = v * atlas_w + colw
+        if k == 0:
+            continue
+        # furniture: the k nearest faces in front of the wall, drawn far to near
+        nl = 0
+        for q in range(no):
+            j = osel[q]
+            Ex, Ey = E[j, 0], E[j, 1]
+            qx, qy = P0[j, 0] - x, P0[j, 1] - y
+            den = Dx * Ey - Dy * Ex
+            inv = 1.0 / den
+            t = (qx * Ey - qy * Ex) * inv
+            s = (qx * Dy - qy * Dx) * inv
+            fr = den > 0
+            if not (t > 0.02 and s >= 0.0 and s <= 1.0 and np.isfinite(t) and t < tmin
+                    and (fr or kind[j] == 1)):
+                continue
+            if nl < k:
+                p = nl
+                nl += 1
+            elif t < lt[nl - 1]:
+                p = nl - 1
+            else:
+                continue
+            while p > 0 and lt[p - 1] > t:  # keep the list sorted near to far
+                lt[p], ls[p], lf[p], lj[p] = lt[p - 1], ls[p - 1], lf[p - 1], lj[p - 1]
+                p -= 1
+            lt[p], ls[p], lf[p], lj[p] = t, s, fr, j
+        for p in range(nl - 1, -1, -1):
+            tj, sj, fr, j = lt[p], ls[p], lf[p], lj[p]
+            r_top = np.floor(height / 2 - (zt[j] - ch) / tj * f - 0.5)
+            r_bot = np.ceil(height / 2 - (zb[j] - ch) / tj * f - 0.5)
+            r0 = max(int(r_top) - 2, 0)
+            r1 = min(int(r_bot) + 3, height)
+            t32 = np.float32(tj)
+            zb32, zt32 = np.float32(zb[j]), np.float32(zt[j])
+            cc = np.int32(min(max(np.int64(cu0[j] + sj * length[j] * d), cmin[j]), cmax[j]))
+            vm = np.int32(vmax[j])
+            for r in range(r0, r1):
+                zz = ch32 + b32[r] * t32
+                if zz >= zb32 and zz <= zt32:
+                    if fr:
+                        vv = min(max(np.int32((zz - zb32) * d32), 0), vm)
+                        li = vv * atlas_w + cc
+                    else:
+                        li = off_top + j
+                    if opaque[li]:
+                        idx[r, i] = li
+
+
+@njit(**_OPTS)
+def develop(rad, gain_map, k, gain, luma_u, chroma_u, normal, gamma, out):
+    """The camera's pixel work (see ``render._develop_numpy``): exposure x vignetting
+    ``gain_map`` (h, w) float32, horizontal box blur over ``k`` columns (k < 2: none),
+    luma noise and colour noise, standard normals ``normal[luma_u]`` (h, w) and
+    ``normal[chroma_u]`` (h/2, w/2, 3) (``chroma_u`` empty: none), gamma look-up ``gamma``
+    on 12-bit values; fills ``out`` (h, w, 3) uint8."""
+    h, w = rad.shape[0], rad.shape[1]
+    img = np.empty((w, 3), np.float32)
+    cs = np.empty((w + 15, 3), np.float32)
+    sig = np.empty(w, np.float32)
+    sig_c = np.empty((w + 1) // 2, np.float32)
+    kk = np.float32(k)
+    c0 = np.float32(0.00004)
+    c1 = np.float32(0.0006)
+    c4 = np.float32(0.4)
+    one = np.float32(1.0)
+    zero = np.float32(0.0)
+    q12 = np.float32(4095.0)
+    chroma = chroma_u.shape[0] > 0
+    for r in range(h):
+        for j in range(w):
+            g = gain_map[r, j]
+            for ch in range(3):
+                img[j, ch] = rad[r, j, ch] * g
+        if k >= 2:  # cumulative sums over the row padded with k copies of its first pixel
+            for ch in range(3):
+                acc = np.float32(0.0)
+                for m in range(k):
+                    acc += img[0, ch]
+                    cs[m, ch] = acc
+                for j in range(w):
+                    acc += img[j, ch]
+                    cs[k + j, ch] = acc
+            for j in range(w):
+                for ch in range(3):
+                    img[j, ch] = (cs[k + j, ch] - cs[j, ch]) / kk
+        for j in range(w):
+            yv = min(max(img[j, 1], zero), one)
+            sig[j] = np.sqrt(c0 + c1 * yv) * gain
+        if r % 2 == 0:  # the colour noise follows the sigma of the even rows and columns
+            for j in range(0, w, 2):
+                sig_c[j // 2] = c4 * sig[j]
+        for j in range(w):
+            ln = normal[luma_u[r, j]] * sig[j]
+            for ch in range(3):
+                v = img[j, ch] + ln
+                if chroma:
+                    v += normal[chroma_u[r // 2, j // 2, ch]] * sig_c[j // 2]
+                v = min(max(v, zero), one) * q12
+                out[r, j, ch] = gamma[np.int16(v)]
+
+
+
+@njit(**_OPTS)
+def upsample2(img, out):
+    """Bilinear 2x enlargement of ``img`` (h, w, 3) uint8 into ``out`` (2h, 2w, 3), the
+    bytes of Pillow's ``resize(BILINEAR)``: rows first, then columns, each output pixel
+    (3 * nearest + next nearest + 2) // 4 of its two nearest source pixels, edges
+    repeated."""
+    h, w = img.shape[0], img.shape[1]
+    tmp = np.empty((h, 2 * w, 3), np.int32)
+    for r in range(h):
+        for j in range(w):
+            jl = max(j - 1, 0)
+            jr = min(j + 1, w - 1)
+            for ch in range(3):
+                a = np.int32(img[r, j, ch]) * 3
+                tmp[r, 2 * j, ch] = (a + img[r, jl, ch] + 2) >> 2
+                tmp[r, 2 * j + 1, ch] = (a + img[r, jr, ch] + 2) >> 2
+    for r in range(h):
+        ru = max(r - 1, 0)
+        rd = min(r + 1, h - 1)
+        for j in range(2 * w):
+            for ch in range(3):
+                a = tmp[r, j, ch] * 3
+                out[2 * r, j, ch] = (a + tmp[ru, j, ch] + 2) >> 2
+                out[2 * r + 1, j, ch] = (a + tmp[rd, j, ch] + 2) >> 2
