@@ -21,6 +21,7 @@ Writes JSON; asserts nothing about time.
 """
 
 import argparse
+import io
 import json
 import os
 import platform
@@ -31,6 +32,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from PIL import Image
 
 DEFAULT_OUT = "benchmarks/results/bench_sim.json"
 
@@ -44,17 +46,52 @@ def _cpu(who):
     return r.ru_utime + r.ru_stime
 
 
-def bench_stages(n_frames, lab="freiburg", sequence_path=1):
-    """Per-stage CPU and wall ms per frame under each illumination (one process)."""
-    from PIL import Image
+OLD_MS = {"raycast": 4.1, "camera": 3.4, "jpeg_write": 3.0}
+"""CPU ms per frame of the stages before the compiled kernels (SIM_VERSION 2, issue 13,
+a quiet machine): about 95 frames per CPU second."""
+TARGET = 3.0
 
+
+def _stage_times(B, cam, poses, pick, size, rw, rh, tmp, kernels):
+    from tinyplaces.sim import render as rd
+
+    cpu, wall = np.zeros(3), np.zeros(3)
+    for i in pick:
+        x, y, th, om = poses[i]
+        c, t = [time.process_time()], [time.perf_counter()]
+        idx = rd.bank_index(B, x, y, th, rw, rh, kernels=kernels)
+        c.append(time.process_time())
+        t.append(time.perf_counter())
+        img = cam.develop_index(B.bank, idx, om)
+        c.append(time.process_time())
+        t.append(time.perf_counter())
+        if kernels:
+            data = rd.encode_jpeg(img, size)
+        else:  # Pillow's resize (what the kernel replaces, the same bytes)
+            im = Image.fromarray(img).resize(tuple(size), Image.BILINEAR)
+            buf = io.BytesIO()
+            im.save(buf, "JPEG", quality=82)
+            data = buf.getvalue()
+        Path(tmp, f"{i}.jpeg").write_bytes(data)
+        c.append(time.process_time())
+        t.append(time.perf_counter())
+        cpu += np.diff(c)
+        wall += np.diff(t)
+    return cpu, wall
+
+
+def bench_stages(n_frames, lab="freiburg", sequence_path=1):
+    """Per-stage CPU and wall ms per frame under each illumination (one process): the
+    compiled kernels and, on the same frames, interleaved in rounds of 10 frames, the
+    NumPy reference (``kernels=False``, Pillow's resize)."""
     from tinyplaces.sim import render as rd
     from tinyplaces.sim import world as w
 
     size, scale = w.DEFAULT_WORLD["image_size"], 0.5
     rw, rh = int(size[0] * scale), int(size[1] * scale)
     out = {"lab": f"sim-{lab}", "sequence_path": sequence_path, "image_size": list(size),
-           "render_size": [rw, rh], "conditions": {}}
+           "render_size": [rw, rh], "compiled": rd.compiled() is not None,
+           "old_cpu_ms_per_frame": OLD_MS, "conditions": {}}
     settings = {"random_state": 0, "max_frames": None}
     for cond in ("cloudy", "night", "sunny"):
         load0 = _load()
@@ -64,47 +101,44 @@ def bench_stages(n_frames, lab="freiburg", sequence_path=1):
         baked = rd.bake(scene, scene.surfaces + dyn, cond)
         bake_cpu, bake_wall = time.process_time() - c0, time.perf_counter() - t0
         pick = np.linspace(0, len(poses) - 1, min(n_frames, len(poses))).astype(int)
-        cam = rd.Camera(np.random.default_rng(1), rw, rh, cond)
-        cpu = np.zeros(3)
-        wall = np.zeros(3)
+        cams = {k: rd.Camera(np.random.default_rng(1), rw, rh, cond, kernels=k)
+                for k in (True, False)}
+        # compile (or load the compiled code) before timing
+        _stage_times(baked, rd.Camera(np.random.default_rng(1), rw, rh, cond), poses,
+                     pick[:1], size, rw, rh, tempfile.gettempdir(), True)
+        res = {k: [np.zeros(3), np.zeros(3)] for k in (True, False)}
         with tempfile.TemporaryDirectory() as tmp:
-            for i in pick:
-                x, y, th, om = poses[i]
-                c = [time.process_time()]
-                t = [time.perf_counter()]
-                rad = rd.render(baked, x, y, th, rw, rh)
-                c.append(time.process_time())
-                t.append(time.perf_counter())
-                img = cam.develop(rad, om)
-                c.append(time.process_time())
-                t.append(time.perf_counter())
-                Path(tmp, f"{i}.jpeg").write_bytes(rd.encode_jpeg(img, size))
-                c.append(time.process_time())
-                t.append(time.perf_counter())
-                cpu += np.diff(c)
-                wall += np.diff(t)
-            # the peer: Pillow encoding + writing as many ready frames of the same size
+            for start in range(0, len(pick), 10):
+                for k in (True, False):
+                    cpu, wall = _stage_times(baked, cams[k], poses, pick[start:start + 10],
+                                             size, rw, rh, tmp, k)
+                    res[k][0] += cpu
+                    res[k][1] += wall
+            img = cams[True].develop_index(baked.bank, rd.bank_index(baked, *poses[pick[-1]][:3],
+                                                                       rw, rh))
+            # the floor: Pillow encoding and writing as many ready frames of the same size
             big = Image.fromarray(img).resize(tuple(size), Image.BILINEAR)
             c0 = time.process_time()
             for i in range(len(pick)):
                 big.save(Path(tmp, f"p{i}.jpeg"), quality=82)
             peer_cpu = time.process_time() - c0
         n = len(pick)
-        ms = 1e3 * cpu / n
-        out["conditions"][cond] = {
-            "frames": n,
-            "bake_cpu_s": round(bake_cpu, 3), "bake_wall_s": round(bake_wall, 3),
-            "cpu_ms_per_frame": {"raycast": round(ms[0], 3), "camera": round(ms[1], 3),
-                                 "jpeg_write": round(ms[2], 3), "total": round(ms.sum(), 3)},
-            "wall_ms_per_frame": {"raycast": round(1e3 * wall[0] / n, 3),
-                                  "camera": round(1e3 * wall[1] / n, 3),
-                                  "jpeg_write": round(1e3 * wall[2] / n, 3),
-                                  "total": round(1e3 * wall.sum() / n, 3)},
-            "frames_per_cpu_s": round(n / cpu.sum(), 1),
-            "pillow_encode_write_cpu_ms_per_frame": round(1e3 * peer_cpu / n, 3),
-            "ratio_pipeline_cpu_to_pillow_write": round(cpu.sum() / peer_cpu, 2),
-            "load_before_after": [load0, _load()],
-        }
+        r = {"frames": n, "bake_cpu_s": round(bake_cpu, 3), "bake_wall_s": round(bake_wall, 3)}
+        for k, name in ((True, "compiled"), (False, "numpy")):
+            ms, wms = 1e3 * res[k][0] / n, 1e3 * res[k][1] / n
+            r[name] = {
+                "cpu_ms_per_frame": {"raycast": round(ms[0], 3), "camera": round(ms[1], 3),
+                                     "jpeg_write": round(ms[2], 3), "total": round(ms.sum(), 3)},
+                "wall_ms_per_frame": {"raycast": round(wms[0], 3), "camera": round(wms[1], 3),
+                                      "jpeg_write": round(wms[2], 3),
+                                      "total": round(wms.sum(), 3)},
+                "frames_per_cpu_s": round(1e3 / ms.sum(), 1)}
+        r["speedup_vs_numpy"] = round(res[False][0].sum() / res[True][0].sum(), 2)
+        r["speedup_vs_old"] = round(sum(OLD_MS.values()) / r["compiled"]["cpu_ms_per_frame"]
+                                    ["total"], 2)
+        r["pillow_encode_write_cpu_ms_per_frame"] = round(1e3 * peer_cpu / n, 3)
+        r["load_before_after"] = [load0, _load()]
+        out["conditions"][cond] = r
     return out
 
 
@@ -158,12 +192,16 @@ def main():
                        "than wall time: see load_before_after (1, 5, 15 min)"}
     results["stages"] = bench_stages(frames)
     for cond, r in results["stages"]["conditions"].items():
-        ms = r["cpu_ms_per_frame"]
-        print(f"{cond:6s} CPU ms/frame: ray cast {ms['raycast']:.2f}, camera {ms['camera']:.2f}, "
-              f"JPEG + write {ms['jpeg_write']:.2f}, total {ms['total']:.2f} "
-              f"({r['frames_per_cpu_s']:.0f} frames per CPU s; "
-              f"{r['ratio_pipeline_cpu_to_pillow_write']:.1f}x Pillow writing ready frames); "
-              f"bake {r['bake_cpu_s']:.2f} CPU s; load {r['load_before_after'][0]}")
+        for name in ("compiled", "numpy"):
+            ms = r[name]["cpu_ms_per_frame"]
+            print(f"{cond:6s} {name:8s} CPU ms/frame: ray cast {ms['raycast']:.2f}, "
+                  f"camera {ms['camera']:.2f}, JPEG + write {ms['jpeg_write']:.2f}, "
+                  f"total {ms['total']:.2f} ({r[name]['frames_per_cpu_s']:.0f} frames per CPU s)")
+        print(f"{cond:6s} compiled: {r['speedup_vs_numpy']:.2f}x the NumPy reference (same "
+              f"load), {r['speedup_vs_old']:.2f}x the old figures ({sum(OLD_MS.values()):.1f} "
+              f"ms, a quiet machine; target {TARGET:.0f}x); Pillow encoding + writing ready "
+              f"frames {r['pillow_encode_write_cpu_ms_per_frame']:.2f} ms; bake "
+              f"{r['bake_cpu_s']:.2f} CPU s; load {r['load_before_after']}")
     results["worlds"] = []
     for quick in {"both": (True, False), "quick": (True,), "default": (False,),
                   "none": ()}[worlds]:

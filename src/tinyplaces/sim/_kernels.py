@@ -16,7 +16,7 @@ _OPTS = {"cache": True, "nogil": True, "error_model": "numpy"}
 
 @njit(**_OPTS)
 def raycast(P0, E, kind, zb, zt, cu0, cmin, cmax, vmax, length, opaque, walls, others,
-            x, y, c, sn, width, height, f, ch, d, H, Hz, atlas_w, grid_h, grid_w, fd, gox, goy,
+            cbase, colh, x, y, c, sn, width, height, f, ch, d, H, Hz, grid_h, grid_w, fd, gox, goy,
             off_floor, off_ceil, off_top, n_layers, idx):
     """Fill ``idx`` (height, width) int32 with the bank index each pixel shows."""
     half = height // 2
@@ -92,6 +92,7 @@ def raycast(P0, E, kind, zb, zt, cu0, cmin, cmax, vmax, length, opaque, walls, o
         colw = min(max(colw, cmin[seg]), cmax[seg])
         t32 = np.float32(tmin)
         vm = np.int32(vmax[seg])
+        col0 = np.int32(cbase[seg] + colw * colh[seg])
         dxf = np.float32(Dx)
         dyf = np.float32(Dy)
         for r in range(height):
@@ -108,7 +109,7 @@ def raycast(P0, E, kind, zb, zt, cu0, cmin, cmax, vmax, length, opaque, walls, o
                 idx[r, i] = gy * grid_w + gx + off_ceil
             else:
                 v = min(max(np.int32(z * d32), 0), vm)
-                idx[r, i] = v * atlas_w + colw
+                idx[r, i] = v + col0
         if k == 0:
             continue
         # furniture: the k nearest faces in front of the wall, drawn far to near
@@ -144,14 +145,15 @@ def raycast(P0, E, kind, zb, zt, cu0, cmin, cmax, vmax, length, opaque, walls, o
             r1 = min(int(r_bot) + 3, height)
             t32 = np.float32(tj)
             zb32, zt32 = np.float32(zb[j]), np.float32(zt[j])
-            cc = np.int32(min(max(np.int64(cu0[j] + sj * length[j] * d), cmin[j]), cmax[j]))
+            cc = min(max(np.int64(cu0[j] + sj * length[j] * d), cmin[j]), cmax[j])
+            cc = np.int32(cbase[j] + cc * colh[j])
             vm = np.int32(vmax[j])
             for r in range(r0, r1):
                 zz = ch32 + b32[r] * t32
                 if zz >= zb32 and zz <= zt32:
                     if fr:
                         vv = min(max(np.int32((zz - zb32) * d32), 0), vm)
-                        li = vv * atlas_w + cc
+                        li = vv + cc
                     else:
                         li = off_top + j
                     if opaque[li]:
@@ -159,13 +161,14 @@ def raycast(P0, E, kind, zb, zt, cu0, cmin, cmax, vmax, length, opaque, walls, o
 
 
 @njit(**_OPTS)
-def develop(rad, gain_map, k, gain, luma_u, chroma_u, normal, gamma, out):
-    """The camera's pixel work (see ``render._develop_numpy``): exposure x vignetting
+def develop(bank, idx, gain_map, k, gain, luma_u, chroma_u, normal, gamma, out):
+    """The camera's pixel work (see ``render._develop_numpy``) on the radiance image
+    ``bank[idx]`` (bank (n, 3) float32, idx (h, w) int): exposure x vignetting
     ``gain_map`` (h, w) float32, horizontal box blur over ``k`` columns (k < 2: none),
     luma noise and colour noise, standard normals ``normal[luma_u]`` (h, w) and
     ``normal[chroma_u]`` (h/2, w/2, 3) (``chroma_u`` empty: none), gamma look-up ``gamma``
     on 12-bit values; fills ``out`` (h, w, 3) uint8."""
-    h, w = rad.shape[0], rad.shape[1]
+    h, w = idx.shape[0], idx.shape[1]
     img = np.empty((w, 3), np.float32)
     cs = np.empty((w + 15, 3), np.float32)
     sig = np.empty(w, np.float32)
@@ -181,8 +184,9 @@ def develop(rad, gain_map, k, gain, luma_u, chroma_u, normal, gamma, out):
     for r in range(h):
         for j in range(w):
             g = gain_map[r, j]
+            t = idx[r, j]
             for ch in range(3):
-                img[j, ch] = rad[r, j, ch] * g
+                img[j, ch] = bank[t, ch] * g
         if k >= 2:  # cumulative sums over the row padded with k copies of its first pixel
             for ch in range(3):
                 acc = np.float32(0.0)
@@ -219,20 +223,24 @@ def upsample2(img, out):
     (3 * nearest + next nearest + 2) // 4 of its two nearest source pixels, edges
     repeated."""
     h, w = img.shape[0], img.shape[1]
-    tmp = np.empty((h, 2 * w, 3), np.int32)
-    for r in range(h):
+    rows = np.empty((3, 2 * w, 3), np.int32)  # the enlarged rows r - 1, r, r + 1 (ring)
+    for r in range(-1, h):
+        s = min(r + 1, h - 1)  # the next source row, enlarged into the ring
+        q = rows[(r + 1) % 3]
         for j in range(w):
             jl = max(j - 1, 0)
             jr = min(j + 1, w - 1)
             for ch in range(3):
-                a = np.int32(img[r, j, ch]) * 3
-                tmp[r, 2 * j, ch] = (a + img[r, jl, ch] + 2) >> 2
-                tmp[r, 2 * j + 1, ch] = (a + img[r, jr, ch] + 2) >> 2
-    for r in range(h):
-        ru = max(r - 1, 0)
-        rd = min(r + 1, h - 1)
+                a = np.int32(img[s, j, ch]) * 3
+                q[2 * j, ch] = (a + img[s, jl, ch] + 2) >> 2
+                q[2 * j + 1, ch] = (a + img[s, jr, ch] + 2) >> 2
+        if r < 0:
+            continue
+        cur = rows[r % 3]
+        up = rows[max(r - 1, 0) % 3]
+        dn = rows[(r + 1) % 3]
         for j in range(2 * w):
             for ch in range(3):
-                a = tmp[r, j, ch] * 3
-                out[2 * r, j, ch] = (a + tmp[ru, j, ch] + 2) >> 2
-                out[2 * r + 1, j, ch] = (a + tmp[rd, j, ch] + 2) >> 2
+                a = cur[j, ch] * 3
+                out[2 * r, j, ch] = (a + up[j, ch] + 2) >> 2
+                out[2 * r + 1, j, ch] = (a + dn[j, ch] + 2) >> 2

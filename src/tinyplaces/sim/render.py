@@ -56,10 +56,12 @@ def compiled():
 class Baked:
     """The arrays of a scene lit under one condition, ready to render.
 
-    ``bank`` (n_texels, 3) float32 holds every radiance: the wall/furniture atlas
-    (``atlas_h`` rows of ``atlas_w`` columns, row-major), then the floor grid, the ceiling
-    grid and one top colour per face; ``opaque`` (n_texels,) bool marks non-transparent
-    texels.
+    ``bank`` (n_texels, 3) float32 holds every radiance: the wall/furniture textures
+    (one after the other, each column by column, so that the pixels of an image column
+    read neighbouring texels), then the floor grid, the ceiling grid and one top colour
+    per face; ``opaque`` (n_texels,) bool marks non-transparent texels. Face ``j`` shows
+    texel ``cbase[j] + u * colh[j] + v`` at atlas column ``u`` (in ``cmin[j]..cmax[j]``)
+    and row ``v`` (in ``0..vmax[j]``).
     """
 
 
@@ -86,12 +88,13 @@ def bake(scene, surfaces, cond, *, room_of_point=None):
             entries[key] = (s.texture, (ox, oy), (ex, ey), s.zb, s.room)
         seg_entry.append(key)
     keys = list(entries)
-    atlas_h = max(e[0].rgb.shape[0] for e in entries.values())
     widths = [entries[k][0].rgb.shape[1] for k in keys]
     offs = np.concatenate([[0], np.cumsum(widths)])
-    atlas_w = int(offs[-1])
-    atlas = np.zeros((atlas_h, atlas_w, 3), np.float32)
-    opaque = np.zeros((atlas_h, atlas_w), bool)
+    sizes = [entries[k][0].rgb.shape[0] * entries[k][0].rgb.shape[1] for k in keys]
+    base = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
+    n_atlas = int(base[-1])
+    atlas = np.empty((n_atlas, 3), np.float32)
+    opaque = np.empty(n_atlas, bool)
     for i, k in enumerate(keys):
         tex, (ox, oy), (ex, ey), zb, room = entries[k]
         h, w = tex.rgb.shape[:2]
@@ -104,8 +107,8 @@ def bake(scene, surfaces, cond, *, room_of_point=None):
         E = lt.irradiance(P, N, lights[room], cond, sun).reshape(Z.shape)
         E = lt.upsample(E, (h, w))
         rad = lt.shade(tex.rgb, tex.kind, E, cond, room_glow=0.3)
-        atlas[:h, offs[i] : offs[i] + w] = rad
-        opaque[:h, offs[i] : offs[i] + w] = tex.kind != tx.TRANSPARENT
+        atlas[base[i] : base[i + 1]] = rad.transpose(1, 0, 2).reshape(-1, 3)
+        opaque[base[i] : base[i + 1]] = (tex.kind != tx.TRANSPARENT).T.reshape(-1)
     # ---- floor and ceiling grids ------------------------------------------------------
     fd = d / 2
     bx0, by0, bx1, by1 = scene.bounds
@@ -196,18 +199,20 @@ def bake(scene, surfaces, cond, *, room_of_point=None):
     B.cmin = col0.astype(np.int64)
     B.cmax = (col0 + colw - 1).astype(np.int64)
     B.vmax = texh - 1
-    B.atlas_w = atlas_w
+    B.colh = texh
+    B.cbase = np.array([base[key_index[k]] - offs[key_index[k]] * texh_k
+                        for k, texh_k in zip(seg_entry, texh, strict=True)], np.int64)
     B.floor_origin = (bx0, by0)
     B.grid = (gh, gw)
     B.grid_density = fd
-    n_atlas = atlas_h * atlas_w
     B.off_floor = n_atlas
     B.off_ceil = n_atlas + gh * gw
     B.off_top = n_atlas + 2 * gh * gw
     B.bank = np.concatenate(
-        [atlas.reshape(-1, 3), frad.reshape(-1, 3), crad.reshape(-1, 3), tops]
-    ).astype(np.float32)
-    B.opaque = np.concatenate([opaque.reshape(-1), np.ones(2 * gh * gw + S, bool)])
+        [atlas, frad.reshape(-1, 3).astype(np.float32, copy=False),
+         crad.reshape(-1, 3).astype(np.float32, copy=False), tops]
+    )
+    B.opaque = np.concatenate([opaque, np.ones(2 * gh * gw + S, bool)])
     B.walls = np.flatnonzero(B.kind == 0)
     B.others = np.flatnonzero(B.kind != 0)
     return B
@@ -228,7 +233,7 @@ def _cast(B, sel, x, y, Dx, Dy):
 
 def render(B, x, y, heading, width, height):
     """Radiance image (height, width, 3) float32 seen from pose (x, y, heading)."""
-    return B.bank[bank_index(B, x, y, heading, width, height)]
+    return np.take(B.bank, bank_index(B, x, y, heading, width, height), axis=0)
 
 
 def bank_index(B, x, y, heading, width, height, *, kernels=True):
@@ -244,12 +249,12 @@ def bank_index(B, x, y, heading, width, height, *, kernels=True):
     # NumPy compares float32 heights with a Python float in float32
     Hz = np.float32(B.height) if isinstance(B.height, float) else np.float64(B.height)
     K.raycast(B.P0, B.E, B.kind, B.zb, B.zt, B.cu0, B.cmin, B.cmax, B.vmax, B.length,
-              B.opaque, B.walls, B.others, float(x), float(y), float(np.cos(heading)),
-              float(np.sin(heading)), int(width), int(height), float(f), CAMERA_HEIGHT,
-              float(B.density), float(B.height), Hz, int(B.atlas_w), int(B.grid[0]),
-              int(B.grid[1]), float(B.grid_density), float(B.floor_origin[0]),
-              float(B.floor_origin[1]), int(B.off_floor), int(B.off_ceil), int(B.off_top),
-              N_LAYERS, idx)
+              B.opaque, B.walls, B.others, B.cbase, B.colh, float(x), float(y),
+              float(np.cos(heading)), float(np.sin(heading)), int(width), int(height),
+              float(f), CAMERA_HEIGHT, float(B.density), float(B.height), Hz,
+              int(B.grid[0]), int(B.grid[1]), float(B.grid_density),
+              float(B.floor_origin[0]), float(B.floor_origin[1]), int(B.off_floor),
+              int(B.off_ceil), int(B.off_top), N_LAYERS, idx)
     return idx
 
 
@@ -284,8 +289,8 @@ def _bank_index_numpy(B, x, y, heading, width, height):
     z = np.float32(ch) + b32[:, None] * tmin.astype(np.float32)[None, :]  # (h, w) height seen
     v = (z * np.float32(d)).astype(np.int32)
     np.clip(v, 0, B.vmax[seg].astype(np.int32)[None, :], out=v)
-    idx = v * np.int32(B.atlas_w)
-    idx += colw.astype(np.int32)[None, :]
+    idx = v
+    idx += (B.cbase[seg] + colw * B.colh[seg]).astype(np.int32)[None, :]
     gh, gw = B.grid
     fd = B.grid_density
     ox, oy = B.floor_origin
@@ -344,8 +349,7 @@ def _bank_index_numpy(B, x, y, heading, width, height):
             ).astype(np.int32)
             vv = ((zz - zb32[None, :]) * np.float32(d)).astype(np.int32)
             np.clip(vv, 0, B.vmax[segj].astype(np.int32)[None, :], out=vv)
-            vv *= np.int32(B.atlas_w)
-            vv += cc[None, :]
+            vv += (B.cbase[segj] + cc * B.colh[segj]).astype(np.int32)[None, :]
             li = np.where(fr[None, :], vv, (B.off_top + segj).astype(np.int32)[None, :])
             m &= B.opaque[li]
             sub = idx[r0:r1][:, cidx]
@@ -375,7 +379,14 @@ class Camera:
         self.e_min, self.e_max = 0.1, 2.5
 
     def develop(self, rad, turn_rate=0.0):
-        sub = rad[::4, ::4]
+        h, w = rad.shape[:2]
+        return self.develop_index(rad.reshape(-1, 3), np.arange(h * w).reshape(h, w),
+                                  turn_rate)
+
+    def develop_index(self, bank, idx, turn_rate=0.0):
+        """:meth:`develop` of the radiance image ``bank[idx]`` (the bank (n, 3) float32
+        and the index (h, w) of :func:`bank_index`), without building it."""
+        sub = bank[idx[::4, ::4]]
         lum = sub[..., 0] * 0.3 + sub[..., 1] * 0.59 + sub[..., 2] * 0.11
         mean = float(np.mean(np.minimum(lum, 3.0))) + 1e-4
         target = float(np.clip(KEY / mean, self.e_min, self.e_max))
@@ -396,10 +407,10 @@ class Camera:
         chroma = bits[h * w :].reshape(h // 2 if n_chroma else 0, w // 2, 3)
         K = compiled() if self.kernels else None
         if K is None:
-            return _develop_numpy(rad, gain_map, k, gain, luma, chroma)
+            return _develop_numpy(np.take(bank, idx, axis=0), gain_map, k, gain, luma, chroma)
         out = np.empty((h, w, 3), np.uint8)
-        K.develop(np.ascontiguousarray(rad, np.float32), gain_map, k, gain, luma, chroma,
-                  _NORMAL, _GAMMA, out)
+        K.develop(np.ascontiguousarray(bank, np.float32), idx, gain_map, k, gain, luma,
+                  chroma, _NORMAL, _GAMMA, out)
         return out
 
 

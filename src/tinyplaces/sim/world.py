@@ -313,8 +313,7 @@ def render_sequence(lab, sequence, out, settings, on_frames=None):
     lines = []
     for i in range(len(poses)):
         x, y, th, om = poses[i]
-        rad = rd.render(baked, x, y, th, rw, rh)
-        img = cam.develop(rad, om)
+        img = cam.develop_index(baked.bank, rd.bank_index(baked, x, y, th, rw, rh), om)
         name = frame_name(times[i], odo[i, 0], odo[i, 1], odo[i, 2], fmt)
         (img_dir / name).write_bytes(rd.encode_jpeg(img, (w, h), settings["jpeg_quality"]))
         lines.append(f"{name} {labels[i]}")
