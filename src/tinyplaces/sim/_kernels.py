@@ -42,6 +42,9 @@ def raycast(P0, E, kind, zb, zt, cu0, cmin, cmax, vmax, length, opaque, walls, o
                 or (P0[j, 0] + E[j, 0] - x) * c + (P0[j, 1] + E[j, 1] - y) * sn > -0.05):
             wsel[nw] = j
             nw += 1
+    if nw == 0:  # every wall behind: columns see none (the reference fails on this)
+        wsel = walls.copy()
+        nw = len(walls)
     no = 0
     for j in others:
         if ((P0[j, 0] - x) * c + (P0[j, 1] - y) * sn > -0.05

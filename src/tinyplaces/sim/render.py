@@ -53,6 +53,27 @@ def compiled():
     return _kernels
 
 
+def warm_up():
+    """Import the kernels and compile them (or load them from numba's cache) for the
+    argument types of :func:`render_sequence`'s calls: done once before worker processes
+    are forked, they inherit the compiled code instead of compiling it each."""
+    K = compiled()
+    if K is None:
+        return
+    f64, i64 = np.zeros((1, 2)), np.zeros(1, np.int64)
+    one = np.zeros(1)
+    K.raycast(f64, f64 + 1.0, np.zeros(1, np.int8), one, one + 1.0, one, i64, i64, i64,
+              one + 1.0, np.ones(8, bool), i64, i64, i64, i64 + 1, 0.0, 0.0, 1.0, 0.0, 2, 2,
+              1.0, CAMERA_HEIGHT, 1.0, 2.5, np.float32(2.5), 1, 1, 1.0, 0.0, 0.0, 1, 2, 3,
+              N_LAYERS, np.zeros((2, 2), np.int32))
+    bits = np.frombuffer(bytes(24), np.uint16)
+    out = np.empty((2, 2, 3), np.uint8)
+    K.develop(np.zeros((8, 3), np.float32), np.zeros((2, 2), np.int32),
+              np.ones((2, 2), np.float32), 0, np.float32(1.0), bits[:4].reshape(2, 2),
+              bits[4:7].reshape(1, 1, 3), _NORMAL, _GAMMA, out)
+    K.upsample2(out, np.empty((4, 4, 3), np.uint8))
+
+
 class Baked:
     """The arrays of a scene lit under one condition, ready to render.
 
@@ -244,6 +265,8 @@ def bank_index(B, x, y, heading, width, height, *, kernels=True):
     K = compiled() if kernels else None
     if K is None:
         return _bank_index_numpy(B, x, y, heading, width, height)
+    if not len(B.walls):
+        raise ValueError("a scene without full-height walls cannot be rendered")
     idx = np.empty((height, width), np.int32)
     f = (width / 2) / np.tan(FOV / 2)
     # NumPy compares float32 heights with a Python float in float32
@@ -303,9 +326,10 @@ def _bank_index_numpy(B, x, y, heading, width, height):
         (slice(half, None), depths[0], B.off_floor, z[half:] < 0.0),
         (slice(0, half), depths[1], B.off_ceil, z[:half] > B.height),
     ):
-        dd = (depth * fd).astype(np.float32)[:, None]
-        gx = (dd * Dx32[None, :] + np.float32((x - ox) * fd)).astype(np.int32)
-        gy = (dd * Dy32[None, :] + np.float32((y - oy) * fd)).astype(np.int32)
+        with np.errstate(invalid="ignore"):  # the horizon row of an odd height: masked
+            dd = (depth * fd).astype(np.float32)[:, None]
+            gx = (dd * Dx32[None, :] + np.float32((x - ox) * fd)).astype(np.int32)
+            gy = (dd * Dy32[None, :] + np.float32((y - oy) * fd)).astype(np.int32)
         np.clip(gx, 0, gw - 1, out=gx)
         np.clip(gy, 0, gh - 1, out=gy)
         gy *= np.int32(gw)

@@ -634,6 +634,7 @@ def simulate(
         frames[lab, s] = count_frames(lab, s, settings)
         report(PLANNING, i + 1, len(tasks))
     tasks.sort(key=lambda t: -frames[t])  # longest first for load balance
+    rd.warm_up()  # compiled here once: forked workers inherit the code
     written = _FramesWritten(sum(frames.values()))
     if n_jobs == 1:
         summary = []
