@@ -116,6 +116,35 @@ def test_kernel_ray_cast_equals_the_numpy_reference(baked_labs, size):
 
 @needs_numba
 @pytest.mark.parametrize("cond", ["cloudy", "night", "sunny"])
+def test_kernel_irradiance_equals_the_numpy_reference(cond):
+    """Windows, lamps and the sun through the panes past the boxes' shadows, at random
+    points and normals of every room of a lab."""
+    from tinyplaces.sim import light as lt
+    from tinyplaces.sim import plan as pl
+
+    rng = np.random.default_rng(1)
+    scene = pl.build_plan("saarbruecken", "A", np.random.default_rng(0))
+    occ = [(*s.p0, *s.p1, s.zb, s.zt) for s in scene.surfaces if s.kind == 1]
+    sun = lt.sun_direction(scene.style)
+    lit_somewhere = False
+    for room in scene.rooms.values():
+        lights = lt.RoomLights(room, scene.height, occ)
+        n = 400
+        P = np.column_stack([rng.uniform(room.x0, room.x1, n), rng.uniform(room.y0, room.y1, n),
+                             rng.uniform(0, scene.height, n)])
+        N = rng.normal(size=(n, 3))
+        N[: n // 4, :2] = 0.0                  # floors and ceilings
+        N[n // 4 : n // 2, 2] = 0.0            # walls
+        N /= np.linalg.norm(N, axis=1, keepdims=True)
+        a = lt.irradiance(P, N, lights, cond, sun)
+        b = lt.irradiance(P, N, lights, cond, sun, kernels=False)
+        np.testing.assert_array_equal(a, b)
+        lit_somewhere |= bool((a > lt.LIGHT[cond]["ambient"] + 1.0).any())
+    assert lit_somewhere or cond != "sunny"
+
+
+@needs_numba
+@pytest.mark.parametrize("cond", ["cloudy", "night", "sunny"])
 @pytest.mark.parametrize("size", [(32, 24), (33, 25)])
 def test_kernel_camera_equals_the_numpy_reference(cond, size):
     rng = np.random.default_rng(0)

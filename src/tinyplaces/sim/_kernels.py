@@ -247,3 +247,73 @@ def upsample2(img, out):
                 a = cur[j, ch] * 3
                 out[2 * r, j, ch] = (a + up[j, ch] + 2) >> 2
                 out[2 * r + 1, j, ch] = (a + dn[j, ch] + 2) >> 2
+
+
+@njit(**_OPTS)
+def window_and_lamp_light(P, N, windows, sky, between, lamps, lamp, E):
+    """Add to ``E`` (n,) the light of ``windows`` (k, 6: centre x, y, z, inward normal x,
+    y, area) at sky radiance ``sky``, then ``between``, then the light of ``lamps`` (m, 3)
+    at intensity ``lamp``, at the points ``P`` (n, 3) of normals ``N`` (see
+    ``light.irradiance``, the reference)."""
+    for i in range(P.shape[0]):
+        e = E[i]
+        px, py, pz = P[i, 0], P[i, 1], P[i, 2]
+        n0, n1, n2 = N[i, 0], N[i, 1], N[i, 2]
+        for q in range(windows.shape[0]):
+            dx, dy, dz = windows[q, 0] - px, windows[q, 1] - py, windows[q, 2] - pz
+            d2 = dx * dx + dy * dy + dz * dz
+            d = np.sqrt(d2) + 1e-9
+            cos_p = max((n0 * dx + n1 * dy + n2 * dz) / d, 0.0)
+            cos_w = max(-(windows[q, 3] * dx + windows[q, 4] * dy) / d, 0.0)
+            e += sky * windows[q, 5] * cos_p * cos_w / (np.pi * (d2 + 0.25))
+        e += between
+        for q in range(lamps.shape[0]):
+            dx, dy, dz = lamps[q, 0] - px, lamps[q, 1] - py, lamps[q, 2] - pz
+            d2 = dx * dx + dy * dy + dz * dz
+            d = np.sqrt(d2) + 1e-9
+            cos_p = max((n0 * dx + n1 * dy + n2 * dz) / d, 0.0)
+            cos_l = max(-dz / d, 0.0)
+            e += lamp * cos_p * (0.3 + 0.7 * cos_l) / (d2 + 0.2)
+        E[i] = e
+
+
+@njit(**_OPTS)
+def sunlit(P, panes, occ, sh0, sh1, k, lit):
+    """Whether the ray from each point of ``P`` (n, 3) towards the sun (horizontal unit
+    direction (sh0, sh1), rise ``k`` per metre) leaves through a window pane (``panes``
+    (p, 4): ax, ay, bx, by) before any occluding face (``occ`` (f, 6): x0, y0, x1, y1,
+    zb, zt); fills ``lit`` (n,) bool. See ``light._sunlit``, the reference."""
+    for i in range(P.shape[0]):
+        px, py, pz = P[i, 0], P[i, 1], P[i, 2]
+        tau_win = np.inf
+        for q in range(panes.shape[0]):
+            ax, ay = panes[q, 0], panes[q, 1]
+            ex, ey = panes[q, 2] - ax, panes[q, 3] - ay
+            den = sh0 * ey - sh1 * ex
+            if abs(den) < 1e-9:
+                continue
+            qx, qy = ax - px, ay - py
+            tau = (qx * ey - qy * ex) / den
+            sig = (qx * sh1 - qy * sh0) / den
+            z = pz + tau * k
+            u = sig * np.hypot(ex, ey)
+            pane = np.mod(u, 0.8) > 0.07 and abs(z - 1.85) > 0.04
+            if (tau > 0 and sig >= 0 and sig <= 1 and z > 0.96 and z < 2.14 and pane
+                    and tau < tau_win):
+                tau_win = tau
+        ok = np.isfinite(tau_win)
+        if ok:
+            for q in range(occ.shape[0]):
+                ex, ey = occ[q, 2] - occ[q, 0], occ[q, 3] - occ[q, 1]
+                den = sh0 * ey - sh1 * ex
+                if not abs(den) > 1e-9:
+                    continue
+                qx, qy = occ[q, 0] - px, occ[q, 1] - py
+                tau = (qx * ey - qy * ex) / den
+                sig = (qx * sh1 - qy * sh0) / den
+                z = pz + tau * k
+                if (tau > 1e-3 and sig >= 0 and sig <= 1 and z >= occ[q, 4] and z <= occ[q, 5]
+                        and tau < tau_win):
+                    ok = False
+                    break
+        lit[i] = ok

@@ -92,12 +92,44 @@ class RoomLights:
         # corridors and windowless rooms keep their lamps on by day
         self.lamps_by_day = room.code == "CR" or not self.windows
         self.occ = np.array(occluders, np.float64).reshape(-1, 6)  # x0 y0 x1 y1 zb zt
+        # the same as arrays, for the kernels
+        self.window_array = np.array([w[:6] for w in self.windows], np.float64).reshape(-1, 6)
+        self.pane_array = np.array([w[6:] for w in self.windows], np.float64).reshape(-1, 4)
+        self.lamp_array = np.array(self.lamps, np.float64).reshape(-1, 3)
 
 
-def irradiance(P, N, lights, cond, sun_dir):
-    """Irradiance (n,) at points ``P`` (n, 3) with unit normals ``N`` (n, 3)."""
+def irradiance(P, N, lights, cond, sun_dir, *, kernels=True):
+    """Irradiance (n,) at points ``P`` (n, 3) with unit normals ``N`` (n, 3).
+
+    ``kernels=False``: the NumPy reference, whatever is installed (the compiled kernels
+    of :mod:`tinyplaces.sim._kernels` give the same numbers).
+    """
+    from tinyplaces.sim.render import compiled
+
+    K = compiled() if kernels else None
     p = LIGHT[cond]
     E = np.full(len(P), p["ambient"] if cond != "night" else p["ambient"], np.float64)
+    lamps_on = p["lamps_everywhere"] or lights.lamps_by_day
+    if K is not None:
+        day = cond != "night"
+        K.window_and_lamp_light(
+            np.ascontiguousarray(P, np.float64), np.ascontiguousarray(N, np.float64),
+            lights.window_array if day else lights.window_array[:0], p["sky"] * 1.0,
+            0.12 if day and not lights.has_windows else 0.0,
+            lights.lamp_array if lamps_on else lights.lamp_array[:0], p["lamp"] * 1.0, E)
+    else:
+        _window_and_lamp_light(P, N, lights, cond, E, lamps_on)
+    if p["sun"] > 0 and lights.has_windows:
+        ndots = N @ sun_dir
+        cand = ndots > 0
+        if cand.any():
+            lit = _sunlit(P[cand], lights, sun_dir, K)
+            E[np.flatnonzero(cand)[lit]] += p["sun"] * ndots[cand][lit]
+    return E
+
+
+def _window_and_lamp_light(P, N, lights, cond, E, lamps_on):
+    p = LIGHT[cond]
     if cond != "night":
         for cx, cy, cz, nx, ny, area, *_ in lights.windows:
             dx, dy, dz = cx - P[:, 0], cy - P[:, 1], cz - P[:, 2]
@@ -108,7 +140,7 @@ def irradiance(P, N, lights, cond, sun_dir):
             E += p["sky"] * area * cos_p * cos_w / (np.pi * (d2 + 0.25))
         if not lights.has_windows:
             E += 0.12
-    if p["lamps_everywhere"] or lights.lamps_by_day:
+    if lamps_on:
         for lx, ly, lz in lights.lamps:
             dx, dy, dz = lx - P[:, 0], ly - P[:, 1], lz - P[:, 2]
             d2 = dx * dx + dy * dy + dz * dz
@@ -116,19 +148,17 @@ def irradiance(P, N, lights, cond, sun_dir):
             cos_p = np.clip((N[:, 0] * dx + N[:, 1] * dy + N[:, 2] * dz) / d, 0, None)
             cos_l = np.clip(-dz / d, 0, None)
             E += p["lamp"] * cos_p * (0.3 + 0.7 * cos_l) / (d2 + 0.2)
-    if p["sun"] > 0 and lights.has_windows:
-        ndots = N @ sun_dir
-        cand = ndots > 0
-        if cand.any():
-            lit = _sunlit(P[cand], lights, sun_dir)
-            E[np.flatnonzero(cand)[lit]] += p["sun"] * ndots[cand][lit]
-    return E
 
 
-def _sunlit(P, lights, s):
+def _sunlit(P, lights, s, K=None):
     """Whether the ray from each point towards the sun leaves through a window pane."""
     sh = s[:2] / (np.hypot(s[0], s[1]) + 1e-12)
     k = s[2] / (np.hypot(s[0], s[1]) + 1e-12)  # rise per metre travelled
+    if K is not None:
+        lit = np.empty(len(P), bool)
+        K.sunlit(np.ascontiguousarray(P, np.float64), lights.pane_array, lights.occ,
+                 float(sh[0]), float(sh[1]), float(k), lit)
+        return lit
     tau_win = np.full(len(P), np.inf)
     for *_, ax, ay, bx, by in lights.windows:
         ex, ey = bx - ax, by - ay

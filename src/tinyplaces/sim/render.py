@@ -72,6 +72,9 @@ def warm_up():
               np.ones((2, 2), np.float32), 0, np.float32(1.0), bits[:4].reshape(2, 2),
               bits[4:7].reshape(1, 1, 3), _NORMAL, _GAMMA, out)
     K.upsample2(out, np.empty((4, 4, 3), np.uint8))
+    P = np.zeros((1, 3))
+    K.window_and_lamp_light(P, P, np.zeros((1, 6)), 1.0, 0.0, P, 1.0, np.zeros(1))
+    K.sunlit(P, np.zeros((1, 4)), np.zeros((1, 6)), 1.0, 0.0, 1.0, np.zeros(1, bool))
 
 
 class Baked:
