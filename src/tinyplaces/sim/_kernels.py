@@ -164,10 +164,10 @@ def raycast(P0, E, kind, zb, zt, cu0, cmin, cmax, vmax, length, opaque, walls, o
 
 
 @njit(**_OPTS)
-def develop(bank, idx, gain_map, k, gain, luma_u, chroma_u, normal, gamma, out):
+def develop(bank, idx, exposure, vignette, k, gain, luma_u, chroma_u, normal, gamma, out):
     """The camera's pixel work (see ``render._develop_numpy``) on the radiance image
-    ``bank[idx]`` (bank (n, 3) float32, idx (h, w) int): exposure x vignetting
-    ``gain_map`` (h, w) float32, horizontal box blur over ``k`` columns (k < 2: none),
+    ``bank[idx]`` (bank (n, 3) float32, idx (h, w) int): ``exposure`` x ``vignette``
+    (h, w) float32, horizontal box blur over ``k`` columns (k < 2: none),
     luma noise and colour noise, standard normals ``normal[luma_u]`` (h, w) and
     ``normal[chroma_u]`` (h/2, w/2, 3) (``chroma_u`` empty: none), gamma look-up ``gamma``
     on 12-bit values; fills ``out`` (h, w, 3) uint8."""
@@ -186,7 +186,7 @@ def develop(bank, idx, gain_map, k, gain, luma_u, chroma_u, normal, gamma, out):
     chroma = chroma_u.shape[0] > 0
     for r in range(h):
         for j in range(w):
-            g = gain_map[r, j]
+            g = exposure * vignette[r, j]
             t = idx[r, j]
             for ch in range(3):
                 img[j, ch] = bank[t, ch] * g

@@ -68,8 +68,8 @@ def warm_up():
               N_LAYERS, np.zeros((2, 2), np.int32))
     bits = np.frombuffer(bytes(24), np.uint16)
     out = np.empty((2, 2, 3), np.uint8)
-    K.develop(np.zeros((8, 3), np.float32), np.zeros((2, 2), np.int32),
-              np.ones((2, 2), np.float32), 0, np.float32(1.0), bits[:4].reshape(2, 2),
+    K.develop(np.zeros((8, 3), np.float32), np.zeros((2, 2), np.int32), np.float32(1.0),
+              np.ones((2, 2, 1), np.float32)[..., 0], 0, np.float32(1.0), bits[:4].reshape(2, 2),
               bits[4:7].reshape(1, 1, 3), _NORMAL, _GAMMA, out)
     K.upsample2(out, np.empty((4, 4, 3), np.uint8))
     P = np.zeros((1, 3))
@@ -260,17 +260,22 @@ def render(B, x, y, heading, width, height):
     return np.take(B.bank, bank_index(B, x, y, heading, width, height), axis=0)
 
 
-def bank_index(B, x, y, heading, width, height, *, kernels=True):
+def bank_index(B, x, y, heading, width, height, *, kernels=True, out=None):
     """Index into ``B.bank`` (height, width) int32 of what each pixel shows.
 
-    ``kernels=False``: the NumPy reference, whatever is installed.
+    ``kernels=False``: the NumPy reference, whatever is installed; ``out``: a (height,
+    width) int32 array to write the index into (and return).
     """
     K = compiled() if kernels else None
     if K is None:
-        return _bank_index_numpy(B, x, y, heading, width, height)
+        idx = _bank_index_numpy(B, x, y, heading, width, height)
+        if out is None:
+            return idx
+        out[...] = idx
+        return out
     if not len(B.walls):
         raise ValueError("a scene without full-height walls cannot be rendered")
-    idx = np.empty((height, width), np.int32)
+    idx = np.empty((height, width), np.int32) if out is None else out
     f = (width / 2) / np.tan(FOV / 2)
     # NumPy compares float32 heights with a Python float in float32
     Hz = np.float32(B.height) if isinstance(B.height, float) else np.float64(B.height)
@@ -410,9 +415,10 @@ class Camera:
         return self.develop_index(rad.reshape(-1, 3), np.arange(h * w).reshape(h, w),
                                   turn_rate)
 
-    def develop_index(self, bank, idx, turn_rate=0.0):
+    def develop_index(self, bank, idx, turn_rate=0.0, *, out=None):
         """:meth:`develop` of the radiance image ``bank[idx]`` (the bank (n, 3) float32
-        and the index (h, w) of :func:`bank_index`), without building it."""
+        and the index (h, w) of :func:`bank_index`), without building it; ``out``: an
+        (h, w, 3) uint8 array to write the image into (and return)."""
         sub = bank[idx[::4, ::4]]
         lum = sub[..., 0] * 0.3 + sub[..., 1] * 0.59 + sub[..., 2] * 0.11
         mean = float(np.mean(np.minimum(lum, 3.0))) + 1e-4
@@ -421,11 +427,10 @@ class Camera:
             self.exposure = target
         else:  # the auto-exposure follows with a lag
             self.exposure *= (target / self.exposure) ** 0.3
-        gain_map = np.float32(self.exposure) * self.vignette[..., 0]  # (h, w)
         blur = int(abs(turn_rate) * EXPOSURE_TIME * self.f)
         k = min(blur, 15) if blur >= 2 else 0
         gain = np.float32(self.exposure / 0.5)
-        h, w = gain_map.shape
+        h, w = idx.shape
         # sensor noise: standard normals by look-up of 16 random bits, in luminance at
         # every pixel and in colour at half resolution (as after demosaicing)
         n_chroma = 3 * (h // 2) * (w // 2) if h % 2 == 0 and w % 2 == 0 else 0
@@ -434,10 +439,16 @@ class Camera:
         chroma = bits[h * w :].reshape(h // 2 if n_chroma else 0, w // 2, 3)
         K = compiled() if self.kernels else None
         if K is None:
-            return _develop_numpy(np.take(bank, idx, axis=0), gain_map, k, gain, luma, chroma)
-        out = np.empty((h, w, 3), np.uint8)
-        K.develop(np.ascontiguousarray(bank, np.float32), idx, gain_map, k, gain, luma,
-                  chroma, _NORMAL, _GAMMA, out)
+            gain_map = np.float32(self.exposure) * self.vignette[..., 0]  # (h, w)
+            img = _develop_numpy(np.take(bank, idx, axis=0), gain_map, k, gain, luma, chroma)
+            if out is None:
+                return img
+            out[...] = img
+            return out
+        if out is None:
+            out = np.empty((h, w, 3), np.uint8)
+        K.develop(np.ascontiguousarray(bank, np.float32), idx, np.float32(self.exposure),
+                  self.vignette[..., 0], k, gain, luma, chroma, _NORMAL, _GAMMA, out)
         return out
 
 
@@ -466,12 +477,13 @@ _NORMAL = ndtri((np.arange(65536) + 0.5) / 65536).astype(np.float32)
 """Standard normal quantiles of 16-bit random numbers (tails cut at 4.3 sigma)."""
 
 
-def encode_jpeg(img, size, quality=82):
-    """JPEG bytes of ``img`` (h, w, 3) uint8, resized to ``size`` (width, height)."""
+def encode_jpeg(img, size, quality=82, *, buffer=None):
+    """JPEG bytes of ``img`` (h, w, 3) uint8, resized to ``size`` (width, height);
+    ``buffer``: a (2h, 2w, 3) uint8 scratch array for the enlargement by 2."""
     h, w = img.shape[:2]
     K = compiled()
-    if K is not None and tuple(size) == (2 * w, 2 * h):  # Pillow's bytes, 4x faster
-        big = np.empty((2 * h, 2 * w, 3), np.uint8)
+    if K is not None and tuple(size) == (2 * w, 2 * h):  # Pillow's bytes, 2x faster
+        big = np.empty((2 * h, 2 * w, 3), np.uint8) if buffer is None else buffer
         K.upsample2(np.ascontiguousarray(img), big)
         img = big
     im = Image.fromarray(img, "RGB")

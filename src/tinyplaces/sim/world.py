@@ -311,11 +311,17 @@ def render_sequence(lab, sequence, out, settings, on_frames=None):
     loc_dir.mkdir(parents=True)
     fmt = spec["name_format"]
     lines = []
+    # one set of buffers for every frame: fresh ones would cost page faults each time
+    idx = np.empty((rh, rw), np.int32)
+    img = np.empty((rh, rw, 3), np.uint8)
+    big = np.empty((2 * rh, 2 * rw, 3), np.uint8)
     for i in range(len(poses)):
         x, y, th, om = poses[i]
-        img = cam.develop_index(baked.bank, rd.bank_index(baked, x, y, th, rw, rh), om)
+        rd.bank_index(baked, x, y, th, rw, rh, out=idx)
+        cam.develop_index(baked.bank, idx, om, out=img)
         name = frame_name(times[i], odo[i, 0], odo[i, 1], odo[i, 2], fmt)
-        (img_dir / name).write_bytes(rd.encode_jpeg(img, (w, h), settings["jpeg_quality"]))
+        data = rd.encode_jpeg(img, (w, h), settings["jpeg_quality"], buffer=big)
+        (img_dir / name).write_bytes(data)
         lines.append(f"{name} {labels[i]}")
         if on_frames is not None and (i + 1) % _REPORT_EVERY == 0:
             on_frames(_REPORT_EVERY)
