@@ -2,11 +2,15 @@
 
 1. Stages, in this process (one core), on frames spread over a tour of freiburg's path 1
    under each illumination, at the default world's settings (640x480 files, scene
-   ray-cast at 320x240): the ray cast (``render``), the camera model (``develop``) and
-   the JPEG file (``encode_jpeg``: resize + encode, then the write), in CPU ms per
-   frame (``time.process_time``) and wall ms; the light bake (once per sequence) apart.
-   The peer: Pillow encoding and writing the same number of ready 640x480 frames, what
-   any image writer pays anyway.
+   ray-cast at 320x240): the ray cast (``bank_index``), the camera model
+   (``develop_index``) and the JPEG file (``encode_jpeg``: the 2x enlargement + encode,
+   then the write), in CPU ms per frame (``time.process_time``) and wall ms; the light
+   bake (once per sequence) apart. Each stage is timed with the compiled kernels and
+   with their NumPy reference (``kernels=False``, Pillow's resize; the same bytes) on the
+   same frames, interleaved in rounds of 10 frames; the ratio to the reference and to
+   the old figures (``OLD_MS``, SIM_VERSION 2 on a quiet machine) is printed beside the
+   3x target. The floor: Pillow encoding and writing the same number of ready 640x480
+   frames, what any image writer pays anyway.
 2. Whole worlds, from an empty folder with ``simulate(..., n_jobs)``: the quick world and
    the default world (29,012 frames), wall time and CPU time of this process and its
    workers (``resource.getrusage``), frames/s.
