@@ -1,4 +1,5 @@
-"""A 2.5-D ray caster and a camera model, vectorised in NumPy.
+"""A 2.5-D ray caster and a camera model: compiled kernels (:mod:`tinyplaces.sim._kernels`,
+numba) and their NumPy reference, which gives the same bytes where numba is missing.
 
 One ray per image column is cast against the vertical faces of the scene (walls,
 lintels, furniture boxes of limited height). The nearest full-height wall gives the
@@ -14,8 +15,8 @@ Camera: pinhole, horizontal field of view ``FOV`` (COLD's exact value is not ava
 here; 58 degrees is assumed), optical axis horizontal at ``CAMERA_HEIGHT``; auto-exposure
 that follows the scene brightness with a lag and a limited range, vignetting, horizontal
 motion blur proportional to the turn rate, signal-dependent sensor noise growing with the
-gain, gamma 2.2, then JPEG. Shapes: the internal image is (h, w, 3) float32, rows top to
-bottom, columns left to right.
+gain (standard normals looked up from 16 random bits), gamma 2.2, then JPEG. Shapes: the
+internal image is (h, w, 3) float32, rows top to bottom, columns left to right.
 """
 
 import functools
