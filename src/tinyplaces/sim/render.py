@@ -420,7 +420,7 @@ class Camera:
         """:meth:`develop` of the radiance image ``bank[idx]`` (the bank (n, 3) float32
         and the index (h, w) of :func:`bank_index`), without building it; ``out``: an
         (h, w, 3) uint8 array to write the image into (and return)."""
-        sub = bank[idx[::4, ::4]]
+        sub = np.take(bank, idx[::4, ::4], axis=0)
         lum = sub[..., 0] * 0.3 + sub[..., 1] * 0.59 + sub[..., 2] * 0.11
         mean = float(np.mean(np.minimum(lum, 3.0))) + 1e-4
         target = float(np.clip(KEY / mean, self.e_min, self.e_max))
