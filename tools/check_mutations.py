@@ -87,6 +87,19 @@ MUTATIONS = [
              'soft = make_head("softmax", C=C, max_iter=max_iter).fit(F[tr], labels[tr])',
              'soft = make_head("softmax", C=C, max_iter=max_iter).fit(F[te], labels[te])',
              ("tests/experiments/test_protocol.py",)),
+    Mutation("sim kernel: the farthest wall instead of the nearest",
+             "src/tinyplaces/sim/_kernels.py",
+             "                if t < tbest:", "                if t > tbest or jbest < 0:",
+             ("tests/sim/test_sim_kernels.py::"
+              "test_kernel_finds_the_nearest_wall_of_a_scalar_solve_on_random_rays",)),
+    Mutation("sim kernel: furniture layers kept far to near (drawn near first)",
+             "src/tinyplaces/sim/_kernels.py",
+             "lt[p - 1] > t:", "lt[p - 1] < t:",
+             ("tests/sim/test_sim_kernels.py::test_kernel_ray_cast_equals_the_numpy_reference",)),
+    Mutation("sim kernel: sun shadows of the boxes ignored",
+             "src/tinyplaces/sim/_kernels.py",
+             "if (tau > 1e-3 and sig", "if (tau > 1e3 and sig",
+             ("tests/sim/test_sim_kernels.py::test_kernel_irradiance_equals_the_numpy_reference",)),
 ]
 
 
