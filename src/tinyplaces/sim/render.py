@@ -1,4 +1,5 @@
-"""A 2.5-D ray caster and a camera model, vectorised in NumPy.
+"""A 2.5-D ray caster and a camera model: compiled kernels (:mod:`tinyplaces.sim._kernels`,
+numba) and their NumPy reference, which gives the same bytes where numba is missing.
 
 One ray per image column is cast against the vertical faces of the scene (walls,
 lintels, furniture boxes of limited height). The nearest full-height wall gives the
@@ -14,14 +15,17 @@ Camera: pinhole, horizontal field of view ``FOV`` (COLD's exact value is not ava
 here; 58 degrees is assumed), optical axis horizontal at ``CAMERA_HEIGHT``; auto-exposure
 that follows the scene brightness with a lag and a limited range, vignetting, horizontal
 motion blur proportional to the turn rate, signal-dependent sensor noise growing with the
-gain, gamma 2.2, then JPEG. Shapes: the internal image is (h, w, 3) float32, rows top to
-bottom, columns left to right.
+gain (standard normals looked up from 16 random bits), gamma 2.2, then JPEG. Shapes: the
+internal image is (h, w, 3) float32, rows top to bottom, columns left to right.
 """
 
+import functools
 import io
+import logging
 
 import numpy as np
 from PIL import Image
+from scipy.special import ndtri
 
 from tinyplaces.sim import light as lt
 from tinyplaces.sim import textures as tx
@@ -32,14 +36,57 @@ N_LAYERS = 6
 EXPOSURE_TIME = 1.0 / 25.0
 KEY = 0.17
 
+logger = logging.getLogger(__name__)
+
+
+@functools.lru_cache(maxsize=1)
+def compiled():
+    """The compiled kernels (:mod:`tinyplaces.sim._kernels`), or None without numba.
+
+    Both paths give the same images (tested); the NumPy one is 3-5x slower.
+    """
+    try:
+        from tinyplaces.sim import _kernels
+    except ImportError as e:
+        logger.warning("numba not available (%s): the simulator runs its NumPy code, "
+                       "several times slower", e)
+        return None
+    return _kernels
+
+
+def warm_up():
+    """Import the kernels and compile them (or load them from numba's cache) for the
+    argument types of :func:`render_sequence`'s calls: done once before worker processes
+    are forked, they inherit the compiled code instead of compiling it each."""
+    K = compiled()
+    if K is None:
+        return
+    f64, i64 = np.zeros((1, 2)), np.zeros(1, np.int64)
+    one = np.zeros(1)
+    K.raycast(f64, f64 + 1.0, np.zeros(1, np.int8), one, one + 1.0, one, i64, i64, i64,
+              one + 1.0, np.ones(8, bool), i64, i64, i64, i64 + 1, 0.0, 0.0, 1.0, 0.0, 2, 2,
+              1.0, CAMERA_HEIGHT, 1.0, 2.5, np.float32(2.5), 1, 1, 1.0, 0.0, 0.0, 1, 2, 3,
+              N_LAYERS, np.zeros((2, 2), np.int32))
+    bits = np.frombuffer(bytes(24), np.uint16)
+    out = np.empty((2, 2, 3), np.uint8)
+    K.develop(np.zeros((8, 3), np.float32), np.zeros((2, 2), np.int32), np.float32(1.0),
+              np.ones((2, 2, 1), np.float32)[..., 0], 0, np.float32(1.0), bits[:4].reshape(2, 2),
+              bits[4:7].reshape(1, 1, 3), _NORMAL, _GAMMA, out)
+    K.upsample2(out, np.empty((4, 4, 3), np.uint8))
+    P = np.zeros((1, 3))
+    K.window_and_lamp_light(P, P, np.zeros((1, 6)), 1.0, 0.0, P, 1.0, np.zeros(1))
+    K.sunlit(P, np.zeros((1, 4)), np.zeros((1, 6)), 1.0, 0.0, 1.0, np.zeros(1, bool))
+
 
 class Baked:
     """The arrays of a scene lit under one condition, ready to render.
 
-    ``bank`` (n_texels, 3) float32 holds every radiance: the wall/furniture atlas
-    (``atlas_h`` rows of ``atlas_w`` columns, row-major), then the floor grid, the ceiling
-    grid and one top colour per face; ``opaque`` (n_texels,) bool marks non-transparent
-    texels.
+    ``bank`` (n_texels, 3) float32 holds every radiance: the wall/furniture textures
+    (one after the other, each column by column, so that the pixels of an image column
+    read neighbouring texels), then the floor grid, the ceiling grid and one top colour
+    per face; ``opaque`` (n_texels,) bool marks non-transparent texels. Face ``j`` shows
+    texel ``cbase[j] + u * colh[j] + v`` at atlas column ``u`` (in ``cmin[j]..cmax[j]``)
+    and row ``v`` (in ``0..vmax[j]``).
     """
 
 
@@ -66,12 +113,13 @@ def bake(scene, surfaces, cond, *, room_of_point=None):
             entries[key] = (s.texture, (ox, oy), (ex, ey), s.zb, s.room)
         seg_entry.append(key)
     keys = list(entries)
-    atlas_h = max(e[0].rgb.shape[0] for e in entries.values())
     widths = [entries[k][0].rgb.shape[1] for k in keys]
     offs = np.concatenate([[0], np.cumsum(widths)])
-    atlas_w = int(offs[-1])
-    atlas = np.zeros((atlas_h, atlas_w, 3), np.float32)
-    opaque = np.zeros((atlas_h, atlas_w), bool)
+    sizes = [entries[k][0].rgb.shape[0] * entries[k][0].rgb.shape[1] for k in keys]
+    base = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
+    n_atlas = int(base[-1])
+    atlas = np.empty((n_atlas, 3), np.float32)
+    opaque = np.empty(n_atlas, bool)
     for i, k in enumerate(keys):
         tex, (ox, oy), (ex, ey), zb, room = entries[k]
         h, w = tex.rgb.shape[:2]
@@ -84,8 +132,8 @@ def bake(scene, surfaces, cond, *, room_of_point=None):
         E = lt.irradiance(P, N, lights[room], cond, sun).reshape(Z.shape)
         E = lt.upsample(E, (h, w))
         rad = lt.shade(tex.rgb, tex.kind, E, cond, room_glow=0.3)
-        atlas[:h, offs[i] : offs[i] + w] = rad
-        opaque[:h, offs[i] : offs[i] + w] = tex.kind != tx.TRANSPARENT
+        atlas[base[i] : base[i + 1]] = rad.transpose(1, 0, 2).reshape(-1, 3)
+        opaque[base[i] : base[i + 1]] = (tex.kind != tx.TRANSPARENT).T.reshape(-1)
     # ---- floor and ceiling grids ------------------------------------------------------
     fd = d / 2
     bx0, by0, bx1, by1 = scene.bounds
@@ -176,18 +224,20 @@ def bake(scene, surfaces, cond, *, room_of_point=None):
     B.cmin = col0.astype(np.int64)
     B.cmax = (col0 + colw - 1).astype(np.int64)
     B.vmax = texh - 1
-    B.atlas_w = atlas_w
+    B.colh = texh
+    B.cbase = np.array([base[key_index[k]] - offs[key_index[k]] * texh_k
+                        for k, texh_k in zip(seg_entry, texh, strict=True)], np.int64)
     B.floor_origin = (bx0, by0)
     B.grid = (gh, gw)
     B.grid_density = fd
-    n_atlas = atlas_h * atlas_w
     B.off_floor = n_atlas
     B.off_ceil = n_atlas + gh * gw
     B.off_top = n_atlas + 2 * gh * gw
     B.bank = np.concatenate(
-        [atlas.reshape(-1, 3), frad.reshape(-1, 3), crad.reshape(-1, 3), tops]
-    ).astype(np.float32)
-    B.opaque = np.concatenate([opaque.reshape(-1), np.ones(2 * gh * gw + S, bool)])
+        [atlas, frad.reshape(-1, 3).astype(np.float32, copy=False),
+         crad.reshape(-1, 3).astype(np.float32, copy=False), tops]
+    )
+    B.opaque = np.concatenate([opaque, np.ones(2 * gh * gw + S, bool)])
     B.walls = np.flatnonzero(B.kind == 0)
     B.others = np.flatnonzero(B.kind != 0)
     return B
@@ -208,6 +258,39 @@ def _cast(B, sel, x, y, Dx, Dy):
 
 def render(B, x, y, heading, width, height):
     """Radiance image (height, width, 3) float32 seen from pose (x, y, heading)."""
+    return np.take(B.bank, bank_index(B, x, y, heading, width, height), axis=0)
+
+
+def bank_index(B, x, y, heading, width, height, *, kernels=True, out=None):
+    """Index into ``B.bank`` (height, width) int32 of what each pixel shows.
+
+    ``kernels=False``: the NumPy reference, whatever is installed; ``out``: a (height,
+    width) int32 array to write the index into (and return).
+    """
+    K = compiled() if kernels else None
+    if K is None:
+        idx = _bank_index_numpy(B, x, y, heading, width, height)
+        if out is None:
+            return idx
+        out[...] = idx
+        return out
+    if not len(B.walls):
+        raise ValueError("a scene without full-height walls cannot be rendered")
+    idx = np.empty((height, width), np.int32) if out is None else out
+    f = (width / 2) / np.tan(FOV / 2)
+    # NumPy compares float32 heights with a Python float in float32
+    Hz = np.float32(B.height) if isinstance(B.height, float) else np.float64(B.height)
+    K.raycast(B.P0, B.E, B.kind, B.zb, B.zt, B.cu0, B.cmin, B.cmax, B.vmax, B.length,
+              B.opaque, B.walls, B.others, B.cbase, B.colh, float(x), float(y),
+              float(np.cos(heading)), float(np.sin(heading)), int(width), int(height),
+              float(f), CAMERA_HEIGHT, float(B.density), float(B.height), Hz,
+              int(B.grid[0]), int(B.grid[1]), float(B.grid_density),
+              float(B.floor_origin[0]), float(B.floor_origin[1]), int(B.off_floor),
+              int(B.off_ceil), int(B.off_top), N_LAYERS, idx)
+    return idx
+
+
+def _bank_index_numpy(B, x, y, heading, width, height):
     f = (width / 2) / np.tan(FOV / 2)
     a = (np.arange(width) + 0.5 - width / 2) / f
     c, sn = np.cos(heading), np.sin(heading)
@@ -238,8 +321,8 @@ def render(B, x, y, heading, width, height):
     z = np.float32(ch) + b32[:, None] * tmin.astype(np.float32)[None, :]  # (h, w) height seen
     v = (z * np.float32(d)).astype(np.int32)
     np.clip(v, 0, B.vmax[seg].astype(np.int32)[None, :], out=v)
-    idx = v * np.int32(B.atlas_w)
-    idx += colw.astype(np.int32)[None, :]
+    idx = v
+    idx += (B.cbase[seg] + colw * B.colh[seg]).astype(np.int32)[None, :]
     gh, gw = B.grid
     fd = B.grid_density
     ox, oy = B.floor_origin
@@ -252,9 +335,10 @@ def render(B, x, y, heading, width, height):
         (slice(half, None), depths[0], B.off_floor, z[half:] < 0.0),
         (slice(0, half), depths[1], B.off_ceil, z[:half] > B.height),
     ):
-        dd = (depth * fd).astype(np.float32)[:, None]
-        gx = (dd * Dx32[None, :] + np.float32((x - ox) * fd)).astype(np.int32)
-        gy = (dd * Dy32[None, :] + np.float32((y - oy) * fd)).astype(np.int32)
+        with np.errstate(invalid="ignore"):  # the horizon row of an odd height: masked
+            dd = (depth * fd).astype(np.float32)[:, None]
+            gx = (dd * Dx32[None, :] + np.float32((x - ox) * fd)).astype(np.int32)
+            gy = (dd * Dy32[None, :] + np.float32((y - oy) * fd)).astype(np.int32)
         np.clip(gx, 0, gw - 1, out=gx)
         np.clip(gy, 0, gh - 1, out=gy)
         gy *= np.int32(gw)
@@ -268,14 +352,10 @@ def render(B, x, y, heading, width, height):
         ok = hit & (t < tmin[:, None]) & (front | (kind == 1)[None, :])
         tf = np.where(ok, t, np.inf)
         k = min(N_LAYERS, tf.shape[1])
-        if tf.shape[1] > k:
-            near = np.argpartition(tf, k - 1, axis=1)[:, :k]
-        else:
-            near = np.broadcast_to(np.arange(tf.shape[1]), (width, tf.shape[1]))
+        # the k nearest, near to far; at equal depth the face listed first comes first
+        # (and is drawn last, on top)
+        near = np.argsort(tf, axis=1, kind="stable")[:, :k][:, ::-1]  # far first
         tn = np.take_along_axis(tf, near, 1)
-        order = np.argsort(-tn, axis=1)  # far first
-        near = np.take_along_axis(near, order, 1)
-        tn = np.take_along_axis(tn, order, 1)
         for j in range(k):
             tj = tn[:, j]
             valid = np.isfinite(tj)
@@ -302,23 +382,24 @@ def render(B, x, y, heading, width, height):
             ).astype(np.int32)
             vv = ((zz - zb32[None, :]) * np.float32(d)).astype(np.int32)
             np.clip(vv, 0, B.vmax[segj].astype(np.int32)[None, :], out=vv)
-            vv *= np.int32(B.atlas_w)
-            vv += cc[None, :]
+            vv += (B.cbase[segj] + cc * B.colh[segj]).astype(np.int32)[None, :]
             li = np.where(fr[None, :], vv, (B.off_top + segj).astype(np.int32)[None, :])
             m &= B.opaque[li]
             sub = idx[r0:r1][:, cidx]
             idx[r0:r1, cidx] = np.where(m, li, sub)
-    return B.bank[idx]
+    return idx
 
 
 class Camera:
     """Exposure, optics and sensor of the robot's camera; one per sequence (stateful).
 
-    ``develop(radiance, turn_rate)`` returns the 8-bit RGB image (h, w, 3) uint8.
+    ``develop(radiance, turn_rate)`` returns the 8-bit RGB image (h, w, 3) uint8;
+    ``kernels=False``: its NumPy reference, whatever is installed.
     """
 
-    def __init__(self, rng, width, height, condition):
+    def __init__(self, rng, width, height, condition, *, kernels=True):
         self.rng = rng
+        self.kernels = kernels
         self.exposure = None
         yy, xx = np.mgrid[0:height, 0:width]
         r2 = ((xx + 0.5 - width / 2) ** 2 + (yy + 0.5 - height / 2) ** 2) / (
@@ -331,7 +412,15 @@ class Camera:
         self.e_min, self.e_max = 0.1, 2.5
 
     def develop(self, rad, turn_rate=0.0):
-        sub = rad[::4, ::4]
+        h, w = rad.shape[:2]
+        return self.develop_index(rad.reshape(-1, 3), np.arange(h * w).reshape(h, w),
+                                  turn_rate)
+
+    def develop_index(self, bank, idx, turn_rate=0.0, *, out=None):
+        """:meth:`develop` of the radiance image ``bank[idx]`` (the bank (n, 3) float32
+        and the index (h, w) of :func:`bank_index`), without building it; ``out``: an
+        (h, w, 3) uint8 array to write the image into (and return)."""
+        sub = np.take(bank, idx[::4, ::4], axis=0)
         lum = sub[..., 0] * 0.3 + sub[..., 1] * 0.59 + sub[..., 2] * 0.11
         mean = float(np.mean(np.minimum(lum, 3.0))) + 1e-4
         target = float(np.clip(KEY / mean, self.e_min, self.e_max))
@@ -339,35 +428,65 @@ class Camera:
             self.exposure = target
         else:  # the auto-exposure follows with a lag
             self.exposure *= (target / self.exposure) ** 0.3
-        img = rad * (np.float32(self.exposure) * self.vignette)
         blur = int(abs(turn_rate) * EXPOSURE_TIME * self.f)
-        if blur >= 2:
-            k = min(blur, 15)
-            cs = np.cumsum(np.pad(img, ((0, 0), (k, 0), (0, 0)), mode="edge"), axis=1)
-            img = (cs[:, k:] - cs[:, :-k]) / np.float32(k)
-        # sensor noise: shot noise (variance ~ signal) and read noise, times the gain;
-        # mostly in luminance, a little in colour
+        k = min(blur, 15) if blur >= 2 else 0
         gain = np.float32(self.exposure / 0.5)
-        y = np.clip(img[..., 1], 0.0, 1.0)
-        sigma = np.sqrt(np.float32(0.00004) + np.float32(0.0006) * y) * gain
-        h, w = y.shape
-        luma = self.rng.standard_normal((h, w), dtype=np.float32) * sigma
-        img += luma[..., None]
-        if h % 2 == 0 and w % 2 == 0:   # colour noise at half resolution, as after demosaicing
-            chroma = self.rng.standard_normal((h // 2, 1, w // 2, 1, 3), dtype=np.float32)
-            chroma *= np.float32(0.4) * sigma[::2, ::2].reshape(h // 2, 1, w // 2, 1, 1)
-            img.reshape(h // 2, 2, w // 2, 2, 3)[...] += chroma
-        # gamma 2.2 by look-up table on 12-bit linear values
-        q = np.clip(img, 0.0, 1.0)
-        q *= np.float32(4095.0)
-        return np.take(_GAMMA, q.astype(np.int16))
+        h, w = idx.shape
+        # sensor noise: standard normals by look-up of 16 random bits, in luminance at
+        # every pixel and in colour at half resolution (as after demosaicing)
+        n_chroma = 3 * (h // 2) * (w // 2) if h % 2 == 0 and w % 2 == 0 else 0
+        bits = np.frombuffer(self.rng.bytes(2 * (h * w + n_chroma)), np.uint16)
+        luma = bits[: h * w].reshape(h, w)
+        chroma = bits[h * w :].reshape(h // 2 if n_chroma else 0, w // 2, 3)
+        K = compiled() if self.kernels else None
+        if K is None:
+            gain_map = np.float32(self.exposure) * self.vignette[..., 0]  # (h, w)
+            img = _develop_numpy(np.take(bank, idx, axis=0), gain_map, k, gain, luma, chroma)
+            if out is None:
+                return img
+            out[...] = img
+            return out
+        if out is None:
+            out = np.empty((h, w, 3), np.uint8)
+        K.develop(np.ascontiguousarray(bank, np.float32), idx, np.float32(self.exposure),
+                  self.vignette[..., 0], k, gain, luma, chroma, _NORMAL, _GAMMA, out)
+        return out
+
+
+def _develop_numpy(rad, gain_map, k, gain, luma, chroma):
+    """The pixel work of :meth:`Camera.develop` in NumPy (the kernels' reference)."""
+    img = rad * gain_map[..., None]
+    if k:  # horizontal motion blur: a box over k columns
+        cs = np.cumsum(np.pad(img, ((0, 0), (k, 0), (0, 0)), mode="edge"), axis=1)
+        img = (cs[:, k:] - cs[:, :-k]) / np.float32(k)
+    # shot noise (variance ~ signal) and read noise, times the gain
+    y = np.clip(img[..., 1], 0.0, 1.0)
+    sigma = np.sqrt(np.float32(0.00004) + np.float32(0.0006) * y) * gain
+    img += (_NORMAL[luma] * sigma)[..., None]
+    if chroma.size:
+        h, w = sigma.shape
+        c = _NORMAL[chroma] * (np.float32(0.4) * sigma[::2, ::2])[..., None]
+        img.reshape(h // 2, 2, w // 2, 2, 3)[...] += c[:, None, :, None, :]
+    # gamma 2.2 by look-up table on 12-bit linear values
+    q = np.clip(img, 0.0, 1.0)
+    q *= np.float32(4095.0)
+    return np.take(_GAMMA, q.astype(np.int16))
 
 
 _GAMMA = (np.linspace(0.0, 1.0, 4096) ** (1.0 / 2.2) * 255.0 + 0.5).astype(np.uint8)
+_NORMAL = ndtri((np.arange(65536) + 0.5) / 65536).astype(np.float32)
+"""Standard normal quantiles of 16-bit random numbers (tails cut at 4.3 sigma)."""
 
 
-def encode_jpeg(img, size, quality=82):
-    """JPEG bytes of ``img`` (h, w, 3) uint8, resized to ``size`` (width, height)."""
+def encode_jpeg(img, size, quality=82, *, buffer=None):
+    """JPEG bytes of ``img`` (h, w, 3) uint8, resized to ``size`` (width, height);
+    ``buffer``: a (2h, 2w, 3) uint8 scratch array for the enlargement by 2."""
+    h, w = img.shape[:2]
+    K = compiled()
+    if K is not None and tuple(size) == (2 * w, 2 * h):  # Pillow's bytes, 2x faster
+        big = np.empty((2 * h, 2 * w, 3), np.uint8) if buffer is None else buffer
+        K.upsample2(np.ascontiguousarray(img), big)
+        img = big
     im = Image.fromarray(img, "RGB")
     if im.size != tuple(size):
         im = im.resize(tuple(size), Image.BILINEAR)

@@ -41,7 +41,7 @@ from tinyplaces.sim import tour as tr
 
 logger = logging.getLogger(__name__)
 
-SIM_VERSION = 2  # bump whenever the same settings would render other bytes
+SIM_VERSION = 3  # bump whenever the same settings would render other bytes
 MANIFEST = "world.json"
 LAB_NAMES = tuple(lb.LABS)
 
@@ -311,12 +311,17 @@ def render_sequence(lab, sequence, out, settings, on_frames=None):
     loc_dir.mkdir(parents=True)
     fmt = spec["name_format"]
     lines = []
+    # one set of buffers for every frame: fresh ones would cost page faults each time
+    idx = np.empty((rh, rw), np.int32)
+    img = np.empty((rh, rw, 3), np.uint8)
+    big = np.empty((2 * rh, 2 * rw, 3), np.uint8)
     for i in range(len(poses)):
         x, y, th, om = poses[i]
-        rad = rd.render(baked, x, y, th, rw, rh)
-        img = cam.develop(rad, om)
+        rd.bank_index(baked, x, y, th, rw, rh, out=idx)
+        cam.develop_index(baked.bank, idx, om, out=img)
         name = frame_name(times[i], odo[i, 0], odo[i, 1], odo[i, 2], fmt)
-        (img_dir / name).write_bytes(rd.encode_jpeg(img, (w, h), settings["jpeg_quality"]))
+        data = rd.encode_jpeg(img, (w, h), settings["jpeg_quality"], buffer=big)
+        (img_dir / name).write_bytes(data)
         lines.append(f"{name} {labels[i]}")
         if on_frames is not None and (i + 1) % _REPORT_EVERY == 0:
             on_frames(_REPORT_EVERY)
@@ -635,6 +640,7 @@ def simulate(
         frames[lab, s] = count_frames(lab, s, settings)
         report(PLANNING, i + 1, len(tasks))
     tasks.sort(key=lambda t: -frames[t])  # longest first for load balance
+    rd.warm_up()  # compiled here once: forked workers inherit the code
     written = _FramesWritten(sum(frames.values()))
     if n_jobs == 1:
         summary = []
