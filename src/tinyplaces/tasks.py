@@ -48,19 +48,22 @@ def _training_split(path):
 
 
 def train_model(data, model_path, *, labs=None, parts=None, sequences=None, conditions=None,
-                features="dbn", head="softmax", hidden_layer_sizes=(256, 128), n_iter=100,
+                features="dbn", head="softmax", hidden_layer_sizes=(512, 128), n_iter=100,
                 C=None, cnn_params=None, max_frames=None, backend="numpy", device="cpu",
-                calibration="none", random_state=0, cache=None, topic=None, labels=None):
+                calibration="none", fine_tune=False, random_state=0, cache=None, topic=None,
+                labels=None):
     """Fit a PlaceRecognizer on a data set (its ``train/`` if it has one) and save it.
 
     ``topic`` and ``labels`` apply to ROS bags (:func:`tinyplaces.datasets.load_rosbag`).
     ``features`` and ``cnn_params`` are the recognizer's (``"cnn"``: a TinyCNN, its
-    ``device`` set from ``device``); ``device`` is the DBN's otherwise.
+    ``device`` set from ``device``); ``device`` is the DBN's otherwise (with the
+    recommended layer settings, ``recognizer.DEFAULT_DBN``). ``fine_tune``: the
+    recognizer's (back-propagation through the DBN and the softmax).
 
     Returns a dict: model path, frames used, rooms, training accuracy, seconds.
     """
     from tinyplaces.persistence import save
-    from tinyplaces.recognition.recognizer import PlaceRecognizer
+    from tinyplaces.recognition.recognizer import DEFAULT_DBN, PlaceRecognizer
 
     t0 = time.perf_counter()
     if Path(model_path).expanduser().is_dir():
@@ -79,14 +82,14 @@ def train_model(data, model_path, *, labs=None, parts=None, sequences=None, cond
         rows = rows[np.linspace(0, len(rows) - 1, max_frames).round().astype(int)]
     seq = np.asarray(index["sequence_id"])[rows]
     on_device = {} if device == "cpu" else {"device": device}
-    dbn_params = None if features == "cnn" else (on_device or None)
+    dbn_params = None if features == "cnn" or not on_device else {**DEFAULT_DBN, **on_device}
     if features == "cnn":
         cnn_params = {**(cnn_params or {}), **on_device} or None
     rec = PlaceRecognizer(features=features, head=head,
                           hidden_layer_sizes=tuple(hidden_layer_sizes),
                           n_iter=n_iter, C=C, backend=backend, dbn_params=dbn_params,
                           cnn_params=cnn_params, calibration=calibration,
-                          random_state=random_state)
+                          fine_tune=fine_tune, random_state=random_state)
     rec.fit(tiny[rows], labels[rows], lengths=run_lengths(seq))
     if len(rows) < len(index) and head == "softmax":
         # the filter runs at every frame: count its transitions between consecutive frames

@@ -1,19 +1,23 @@
-"""The recommended settings (issue 10's study) are valid PlaceRecognizer arguments and
-reach the layers they name; the defaults stay the paper's."""
+"""The recommended settings (issue 10's study) are valid PlaceRecognizer arguments, reach
+the layers they name and are the defaults; the paper's settings (``PAPER``) reach the
+layers as the paper states them."""
 
 import copy
 
 import numpy as np
 
 from tinyplaces import PlaceRecognizer
-from tinyplaces.recognition.recognizer import RECOMMENDED
+from tinyplaces.recognition.recognizer import PAPER, RECOMMENDED
+
+
+def _data():
+    rng = np.random.default_rng(0)
+    return rng.random((150, 24, 32), dtype=np.float32), np.repeat(["CR", "KT", "PA"], 50)
 
 
 def test_recommended_settings_reach_the_whitening_and_the_first_layer():
     before = copy.deepcopy(RECOMMENDED)
-    rng = np.random.default_rng(0)
-    X = rng.random((150, 24, 32), dtype=np.float32)
-    y = np.repeat(["CR", "KT", "PA"], 50)
+    X, y = _data()
     rec = PlaceRecognizer(**{**RECOMMENDED, "n_iter": 1}, random_state=0).fit(X, y)
     zca = rec.pipeline_.named_steps["whiten"]
     assert (zca.epsilon, zca.unit_variance) == (0.001, True)
@@ -25,8 +29,28 @@ def test_recommended_settings_reach_the_whitening_and_the_first_layer():
     assert RECOMMENDED == before                      # fitting left the settings alone
 
 
-def test_defaults_are_still_the_papers():
+def test_defaults_are_the_recommended_settings():
+    X, y = _data()
+    a = PlaceRecognizer(n_iter=1, random_state=0).fit(X, y)
+    b = PlaceRecognizer(**{**RECOMMENDED, "n_iter": 1}, random_state=0).fit(X, y)
+    np.testing.assert_array_equal(a.predict_proba(X), b.predict_proba(X))
     rec = PlaceRecognizer()
-    assert (tuple(rec.hidden_layer_sizes), rec.n_iter, rec.batch_size) == ((256, 128), 100,
+    assert (tuple(rec.hidden_layer_sizes), rec.n_iter, rec.batch_size) == ((512, 128), 100,
                                                                             100)
-    assert rec.whitening_params is None and rec.dbn_params is None
+
+
+def test_paper_settings_reach_the_layers_as_the_paper_states_them():
+    before = copy.deepcopy(PAPER)
+    X, y = _data()
+    rec = PlaceRecognizer(**{**PAPER, "n_iter": 1}, random_state=0).fit(X, y)
+    zca = rec.pipeline_.named_steps["whiten"]
+    assert (zca.epsilon, zca.unit_variance) == (0.01, False)
+    dbn = rec.pipeline_.named_steps["dbn"]
+    assert (dbn.n_iter, dbn.batch_size) == (1, 100)
+    first, second = dbn.layers_
+    assert first.components_.shape == (256, 768) and second.components_.shape == (128, 256)
+    for layer in (first, second):
+        assert (layer.learning_rate, layer.weight_decay, layer.momentum,
+                layer.weight_decay_l1, layer.sparsity_target) == (0.002, 0.0002, 0.9, 0.0,
+                                                                  None)
+    assert PAPER == before

@@ -37,6 +37,10 @@ def reproduce(
         "--baselines/--no-baselines", help="Also run the baselines (HOG, GIST, PCA + RBF "
                                            "SVM, scikit-learn's RBM, the CNN) on the same "
                                            "cells.")] = True,
+    recommended: Annotated[bool, typer.Option(
+        "--recommended/--no-recommended",
+        help="Beside the paper's settings, the recommended settings and the same DBN "
+             "fine-tuned with the softmax (one more alphabet).")] = True,
 ):
     """Run the paper's experiments; default data: the simulated world (built once, cached)."""
     from tinyplaces.experiments.reproduce import check_sources
@@ -52,13 +56,21 @@ def reproduce(
     with showing_progress():
         results, files = run(cold=cold, folder=folder, out=out, quick=quick,
                              random_state=seed, backend=backend, device=device,
-                             baselines=baselines, other=other, openset=openset)
+                             baselines=baselines, other=other, openset=openset,
+                             recommended=recommended)
     s, d = results["summary"], results["data"]
     typer.echo(f"data: {d['kind']} ({'real' if d['real'] else 'simulated'}), "
                f"{d['n_frames']} frames, {len(results['table1'])} cells")
     typer.echo(f"softmax {_pct(s['no_threshold'])} | SVM {_pct(s['svm'])} | threshold "
                f"{_pct(s['threshold'])} on {_pct(s['acceptance'])} accepted | HMM "
                f"{_pct(s['temporal'])} | pixels {_pct(s['pixels_softmax'])}")
+    rows = results.get("settings_rows")
+    if rows:
+        r = rows["summary"]
+        typer.echo(f"paper's settings {_pct(r['paper']['no_threshold'])} | recommended "
+                   f"{_pct(r['recommended']['no_threshold'])} | fine-tuned "
+                   f"{_pct(r['fine_tuned']['no_threshold'])} | pixels (recommended "
+                   f"whitening) {_pct(r['pixels']['no_threshold'])}")
     nv = results.get("novelty")
     if nv:
         worst = min(nv["faults"].items(), key=lambda kv: kv[1]["novel_or_unknown"])

@@ -34,7 +34,8 @@ def train(
         "--features", help="dbn (the paper's), pixels (whitened pixels), or cnn (a small "
                            "convolutional network; needs PyTorch).")] = "dbn",
     head: Annotated[str, typer.Option("--head", help="softmax or svm.")] = "softmax",
-    hidden: Annotated[str, typer.Option("--hidden", help="DBN layer sizes.")] = "256,128",
+    hidden: Annotated[str, typer.Option(
+        "--hidden", help="DBN layer sizes (the paper's: 256,128).")] = "512,128",
     n_iter: Annotated[int, typer.Option("--n-iter", help="DBN epochs per layer.")] = 100,
     c: Annotated[float | None, typer.Option(
         "--C", help="Inverse L2 penalty of the classifier (default: 0.01 for softmax, "
@@ -51,6 +52,10 @@ def train(
     calibration: Annotated[str, typer.Option(
         "--calibration", help="none or temperature (one temperature fitted on blocks of "
                               "the training runs held out from the classifier).")] = "none",
+    fine_tune: Annotated[bool, typer.Option(
+        "--fine-tune", help="Fine-tune the DBN and the softmax together by "
+        "back-propagation, stopping early on blocks of the training runs held out of "
+        "training (features dbn, head softmax).")] = False,
     seed: Annotated[int, typer.Option("--seed", help="Random seed.")] = 0,
 ):
     """Train a place recognizer on DATA and save it to MODEL."""
@@ -68,6 +73,9 @@ def train(
     if epochs is not None and (features != "cnn" or epochs < 1):
         raise InputError(f"--epochs sets the CNN's epochs: it needs --features cnn and a "
                          f"positive number; got --epochs {epochs} with --features {features}.")
+    if fine_tune and (features != "dbn" or head != "softmax"):
+        raise InputError(f"--fine-tune needs --features dbn and --head softmax; got "
+                         f"--features {features} --head {head}.")
     check_device(device, "torch" if features == "cnn" else backend)
     if max_frames is not None and max_frames < 2:
         raise InputError(f"--max-frames must be at least 2; got {max_frames}.")
@@ -80,7 +88,8 @@ def train(
                        features=features, head=head, hidden_layer_sizes=sizes,
                        cnn_params=None if epochs is None else {"n_epochs": epochs},
                        n_iter=n_iter, C=c, max_frames=max_frames, backend=backend,
-                       device=device, calibration=calibration, random_state=seed,
+                       device=device, calibration=calibration, fine_tune=fine_tune,
+                       random_state=seed,
                        topic=topic, labels=labels)
     typer.echo(f"saved {info['model']}: {info['n_frames']} frames, rooms "
                f"{', '.join(map(str, info['rooms']))}, training accuracy "

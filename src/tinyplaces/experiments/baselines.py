@@ -192,9 +192,10 @@ def _pixels_softmax(random_state, quick, n_train):
     from sklearn.preprocessing import StandardScaler
 
     from tinyplaces.preprocessing import ZCAWhitening
-    from tinyplaces.recognition.recognizer import DEFAULT_C, DEFAULT_WHITENING, make_head
+    from tinyplaces.recognition.recognizer import DEFAULT_C, PAPER, make_head
 
-    return make_pipeline(ZCAWhitening(**DEFAULT_WHITENING), StandardScaler(),
+    # the whitening of the paper's row, beside which the report shows it
+    return make_pipeline(ZCAWhitening(**PAPER["whitening_params"]), StandardScaler(),
                          make_head("softmax", C=DEFAULT_C["softmax"]))
 
 

@@ -51,8 +51,8 @@ from tinyplaces.recognition.decision import (
 from tinyplaces.recognition.recognizer import DEFAULT_C, PlaceRecognizer, make_head
 from tinyplaces.recognition.temporal import HMMFilter, check_lengths
 
-__all__ = ["cell_name", "cold_cells", "folder_cells", "run_protocol", "summarize",
-           "visit_vote"]
+__all__ = ["cell_name", "cold_cells", "folder_cells", "run_protocol", "settings_rows",
+           "summarize", "visit_vote"]
 
 _CONDITION_ORDER = {"cloudy": 0, "night": 1, "sunny": 2}
 
@@ -266,21 +266,14 @@ def run_protocol(tiny, labels, cells, *, sequence_ids=None, temporal=True,
     """
     C = DEFAULT_C["softmax"] if C is None else C
     svm_C = DEFAULT_C["svm"] if svm_C is None else svm_C
-    tiny = np.asarray(tiny)
-    if tiny.dtype == np.uint8:
-        tiny = tiny.astype(np.float32) / 255.0
-    tiny = tiny.reshape(len(tiny), -1).astype(np.float32, copy=False)
-    labels = np.asarray(labels)
+    tiny, labels = _as_tiny(tiny), np.asarray(labels)
     if len(labels) != len(tiny):
         raise InputError(f"labels has {len(labels)} entries for {len(tiny)} tiny images.")
     timings = {}
 
     # 1. the alphabet, once, without labels, on the training images
     t0 = time.perf_counter()
-    train_rows = np.unique(np.concatenate([c["train"] for c in cells]))
-    if max_dbn_frames is not None and len(train_rows) > max_dbn_frames:
-        train_rows = train_rows[np.linspace(0, len(train_rows) - 1, max_dbn_frames)
-                                .round().astype(int)]
+    train_rows = _alphabet_rows(cells, max_dbn_frames)
     # the DBN reports its epochs as stages of their own; this one times the whitening
     report(f"whitening {len(train_rows)} training frames (then the DBN)")
     rec = PlaceRecognizer(hidden_layer_sizes=hidden_layer_sizes, n_iter=n_iter,
@@ -370,6 +363,24 @@ def run_protocol(tiny, labels, cells, *, sequence_ids=None, temporal=True,
             {"filters": filters, "recognizer": rec, "predictions": predictions})
 
 
+def _as_tiny(tiny):
+    """Tiny images as (n, 768) float32 in [0, 1] (uint8 0..255 scaled)."""
+    tiny = np.asarray(tiny)
+    if tiny.dtype == np.uint8:
+        tiny = tiny.astype(np.float32) / 255.0
+    return tiny.reshape(len(tiny), -1).astype(np.float32, copy=False)
+
+
+def _alphabet_rows(cells, max_dbn_frames):
+    """The rows the alphabet learns from: every cell's training rows, at most
+    ``max_dbn_frames`` of them (evenly spaced)."""
+    train_rows = np.unique(np.concatenate([c["train"] for c in cells]))
+    if max_dbn_frames is not None and len(train_rows) > max_dbn_frames:
+        train_rows = train_rows[np.linspace(0, len(train_rows) - 1, max_dbn_frames)
+                                .round().astype(int)]
+    return train_rows
+
+
 def _condition_means(per_condition):
     """Each measured rate as the mean over the test illuminations (how the paper's Table 1
     states a cell), with ``n_conditions`` (over how many it was taken) and
@@ -427,3 +438,116 @@ def summarize(table):
         for k in ("no_threshold", "svm", "threshold", "acceptance")})
     s["per_test_condition_mean"] = {**means, "n_cells": n_cells, "dropped_cells": dropped}
     return s
+
+
+def settings_rows(tiny, labels, cells, settings, *, sequence_ids=None, paper=None, C=None,
+                  max_iter=1000, threshold=DEFAULT_THRESHOLD, max_dbn_frames=None,
+                  backend="numpy", fine_tune_params=None, random_state=0):
+    """The paper's settings beside the recommended ones and the fine-tuned DBN, per cell.
+
+    One alphabet is learned with ``settings`` (as :func:`run_protocol` learns its own:
+    once, without labels, on the training frames); per cell, on the cell's training run
+    only, the softmax on it gives the ``"recommended"`` row, and the DBN and the softmax
+    fine-tuned together by back-propagation (``PlaceRecognizer(fine_tune=True)``:
+    early stopping on time-contiguous blocks of that run held out from training) the
+    ``"fine_tuned"`` row; ``"pixels"`` is the same softmax on the pixels whitened as the
+    recommended alphabet whitens them. ``paper`` (the results of :func:`run_protocol`
+    with the paper's settings) gives the ``"paper"`` row and its pixels
+    (``"paper_pixels"``, whitened as the paper's run whitens them).
+
+    Parameters
+    ----------
+    tiny, labels, cells, sequence_ids, C, max_iter, threshold, max_dbn_frames, backend
+        As for :func:`run_protocol`.
+    settings : dict
+        ``hidden_layer_sizes``, ``n_iter``, ``batch_size``, ``whitening_params``,
+        ``dbn_params`` (e.g. ``recognizer.RECOMMENDED``).
+    paper : dict or None
+        The results of :func:`run_protocol` with the paper's settings.
+    fine_tune_params : dict or None
+        See :class:`~tinyplaces.PlaceRecognizer`.
+    random_state : int, default=0
+
+    Returns
+    -------
+    dict
+        ``cells``: per cell ``lab``, ``train_condition`` and for each row its
+        ``no_threshold``, ``threshold``, ``acceptance`` (pooled over the test frames),
+        ``per_test_condition_mean`` (the mean over the test illuminations of
+        ``no_threshold``) and, for the fine-tuned row, ``train_s`` and ``best_epoch``;
+        ``summary``: the mean of each over the cells (as :func:`summarize` takes it);
+        ``timings``: ``recommended_dbn_fit_s`` (the alphabet), ``recommended_cells_s``,
+        ``fine_tune_cells_s``; ``settings``: what was run.
+    """
+    C = DEFAULT_C["softmax"] if C is None else C
+    tiny, labels = _as_tiny(tiny), np.asarray(labels)
+    t0 = time.perf_counter()
+    train_rows = _alphabet_rows(cells, max_dbn_frames)
+    report(f"the recommended alphabet on {len(train_rows)} training frames")
+    rec = PlaceRecognizer(**settings, backend=backend, C=C, max_iter=max_iter,
+                          threshold=threshold, fine_tune_params=fine_tune_params,
+                          random_state=random_state).fit_features(tiny[train_rows])
+    timings = {"recommended_dbn_fit_s": time.perf_counter() - t0,
+               "recommended_cells_s": 0.0, "fine_tune_cells_s": 0.0}
+    W = rec.pipeline_[:2].transform(tiny)                          # (n, 768) whitened
+    W = StandardScaler().fit(W[train_rows]).transform(W)
+    out = []
+    stage = f"recommended and fine-tuned rows of the {len(cells)} cells"
+    report(stage, 0, len(cells))
+    for i, cell in enumerate(cells):
+        tr = cell["train"]
+        te = np.concatenate([rows for _, _, rows in cell["tests"]])
+        conds = np.concatenate([[c] * len(rows) for _, c, rows in cell["tests"]])
+        lengths = run_lengths(sequence_ids[tr]) if sequence_ids is not None else None
+        if lengths is None or len(lengths) == len(tr):   # photographs: no time order
+            lengths = np.ones(len(tr), dtype=int)
+        entry = {"lab": cell["lab"], "train_condition": cell["train_condition"]}
+        for name, tune in (("recommended", False), ("fine_tuned", True)):
+            t1 = time.perf_counter()
+            rec.set_params(fine_tune=tune).fit_head(tiny[tr], labels[tr], lengths)
+            proba = rec.predict_proba(tiny[te])
+            dt = time.perf_counter() - t1
+            timings["fine_tune_cells_s" if tune else "recommended_cells_s"] += dt
+            entry[name] = _row_rates(labels[te], proba, rec.classes_, conds, threshold)
+            entry[name]["train_s"] = dt
+            if tune:
+                entry[name]["best_epoch"] = rec.fine_tune_history_["best_epoch"]
+        pix = make_head("softmax", C=C, max_iter=max_iter).fit(W[tr], labels[tr])
+        entry["pixels"] = _row_rates(labels[te], pix.predict_proba(W[te]), pix.classes_,
+                                     conds, threshold)
+        if paper is not None:
+            p = paper["table1"][i]
+            entry["paper"] = {k: p[k] for k in ("no_threshold", "threshold", "acceptance")}
+            entry["paper"]["per_test_condition_mean"] = \
+                p["per_test_condition_mean"]["no_threshold"]
+            entry["paper_pixels"] = {"no_threshold": p["pixels_softmax"],
+                                     "per_test_condition_mean":
+                                     p["per_test_condition_mean"]["pixels_softmax"]}
+        out.append(entry)
+        report(stage, i + 1, len(cells))
+    rows = [r for r in ("paper", "recommended", "fine_tuned", "pixels", "paper_pixels")
+            if r in out[0]]
+    summary = {r: {k: _mean([c[r].get(k) for c in out])[0]
+                   for k in ("no_threshold", "threshold", "acceptance",
+                             "per_test_condition_mean")} for r in rows}
+    summary["n_cells"] = len(out)
+    return {"cells": out, "summary": summary, "timings": timings,
+            "settings": {"recommended": _jsonable(settings),
+                         "fine_tune_params": fine_tune_params},
+            "dbn": {"n_training_frames": int(len(train_rows)),
+                    "locality": locality_summary(_first_layer(rec))}}
+
+
+def _row_rates(y, proba, classes, conds, threshold):
+    """No-threshold accuracy, accuracy with threshold and acceptance, pooled over the
+    test frames, and the no-threshold accuracy as the mean over test illuminations."""
+    pred = np.asarray(classes)[proba.argmax(axis=1)]
+    thr_acc, accept = threshold_scores(y, proba, classes, threshold)
+    per_cond = [accuracy(y[conds == c], pred[conds == c]) for c in dict.fromkeys(conds)]
+    return {"no_threshold": accuracy(y, pred), "threshold": thr_acc, "acceptance": accept,
+            "per_test_condition_mean": float(np.mean(per_cond))}
+
+
+def _jsonable(settings):
+    """Settings with tuples as lists (JSON)."""
+    return {k: list(v) if isinstance(v, tuple) else v for k, v in settings.items()}

@@ -115,7 +115,8 @@ def render_markdown(results):
     lines.append(f"| paper (COLD, text) | | {_range('no_threshold')} | ≈ softmax | "
                  f"{_range('threshold')} at {PAPER_THRESHOLD:g} | {_range('acceptance')} | "
                  "(not in paper) | (not in paper) | (not in paper) | (not in paper) |")
-    lines += ["", *_dropped_lines(s, titles, thr), *_baseline_lines(results)]
+    lines += ["", *_dropped_lines(s, titles, thr), *_settings_lines(results, thr),
+              *_baseline_lines(results)]
     lines += [
         "## What the numbers say",
         "",
@@ -207,6 +208,71 @@ def _table1_lines(results, thr):
                      f"{_pct(means['threshold'])} | {_range('acceptance')} (text) |")
     lines += ["", f"Source: {paper['source']}.", ""]
     return lines
+
+
+_SETTINGS_ROWS = {
+    "paper": "paper's settings (the rows above)",
+    "recommended": "recommended settings",
+    "fine_tuned": "recommended + fine-tuned",
+    "pixels": "pixels, recommended whitening",
+    "paper_pixels": "pixels, paper's whitening"}
+
+
+def _settings_lines(results, thr):
+    """The paper's settings beside the recommended ones and the fine-tuned DBN
+    (``results["settings_rows"]``, from :func:`tinyplaces.experiments.protocol.
+    settings_rows`), cell by cell, with training times and the comparisons in words."""
+    r = results.get("settings_rows")
+    if not r:
+        return []
+    rows = [k for k in _SETTINGS_ROWS if k in r["summary"]]
+    sm, t = r["summary"], r["timings"]
+    lines = ["## The paper's settings, the recommended settings, fine-tuning (%)", "",
+             "Softmax accuracy without threshold on each cell's test frames. The paper's "
+             "settings: 768-256-128, 100 epochs, batch 100, learning rate 0.002 and weight "
+             "decay 0.0002 in both layers, momentum (ZCA epsilon 0.01). The recommended "
+             "ones (PlaceRecognizer's defaults): 768-512-128, ZCA epsilon 0.001 at unit "
+             "variance, first layer at learning rate 0.01 with sparsity target 0.05 (cost "
+             "0.5) and L1 weight decay 0.005, chosen on the development world and the "
+             "photographs, not on this data unless it is one of them. Fine-tuned: that "
+             "DBN and the softmax trained together by back-propagation on the cell's "
+             "training run only, stopped early on time-contiguous blocks of it held out "
+             "from training. Epochs and frames as the run's mode says.", "",
+             "| lab | trained on | " + " | ".join(_SETTINGS_ROWS[k] for k in rows)
+             + " | fine-tuning: epoch kept, s |",
+             "|---" * (len(rows) + 3) + "|"]
+    for cell in r["cells"]:
+        ft = cell["fine_tuned"]
+        lines.append(f"| {cell['lab']} | {_trained(cell)} | "
+                     + " | ".join(_pct(cell[k]["no_threshold"]) for k in rows)
+                     + f" | {ft['best_epoch']}, {ft['train_s']:.1f} |")
+    lines.append(f"| **mean** ({sm['n_cells']} cells) | | "
+                 + " | ".join(f"**{_pct(sm[k]['no_threshold'])}**" for k in rows) + " | |")
+    lines.append(f"| with threshold {thr:g} (accepted) | | " + " | ".join(
+        f"{_pct(sm[k]['threshold'])} ({_pct(sm[k]['acceptance'])})"
+        if sm[k].get("threshold") is not None else "–" for k in rows) + " | |")
+    paper_dbn_s = results.get("timings", {}).get("dbn_fit_s")
+    lines += ["", f"Training: the paper's alphabet "
+              f"{'–' if paper_dbn_s is None else f'{paper_dbn_s:.0f}'} s, the recommended "
+              f"{t['recommended_dbn_fit_s']:.0f} s (once for all cells); the softmax on it "
+              f"{t['recommended_cells_s']:.1f} s and fine-tuning {t['fine_tune_cells_s']:.1f} "
+              "s over all cells (training and prediction).", ""]
+    rec, ft = sm["recommended"]["no_threshold"], sm["fine_tuned"]["no_threshold"]
+    lines.append(f"- Recommended vs the paper's settings: {_signed(_minus(rec, sm, 'paper'))} "
+                 f"points — the recommended settings "
+                 f"{_compare(_minus(rec, sm, 'paper'))} the paper's here.")
+    lines.append(f"- Fine-tuned vs recommended: {_signed(ft - rec)} points — fine-tuning "
+                 f"{_compare(ft - rec)} the generative DBN here.")
+    gap = rec - sm["pixels"]["no_threshold"]
+    lines.append(f"- Target 'the recommended DBN softmax beats the same softmax on whitened "
+                 f"pixels by >= 3 points': {_signed(gap)} points — "
+                 f"{'met' if gap >= 0.03 else 'not met'}.")
+    return lines + [""]
+
+
+def _minus(value, summary, row):
+    other = summary.get(row, {}).get("no_threshold")
+    return None if other is None or value is None else value - other
 
 
 def _baseline_lines(results):

@@ -18,18 +18,23 @@ from tinyplaces.exceptions import InputError, InputNotFoundError
 from tinyplaces.preprocessing._provenance import fingerprint, versions
 from tinyplaces.preprocessing.cache import cache_dir, cached_tiny_images
 from tinyplaces.recognition.decision import DEFAULT_THRESHOLD
-from tinyplaces.recognition.recognizer import DEFAULT_C, DEFAULT_WHITENING
+from tinyplaces.recognition.recognizer import DEFAULT_C, PAPER, RECOMMENDED
 
 __all__ = ["FULL", "QUICK", "check_sources", "reproduce", "simulated_world"]
 
 # Settings of the two reproduce modes. "full" is the paper's DBN training (100 epochs per
-# layer, batch 100, every training frame); "quick" trades epochs and frames for time.
+# layer, batch 100, every training frame up to 10,000); "quick" trades epochs and frames
+# for time. The paper's row (the protocol's main run) trains ``recognizer.PAPER`` for
+# these epochs; the recommended and fine-tuned rows ``recognizer.RECOMMENDED`` for the
+# same epochs, fine-tuned with ``fine_tune`` (None: ``finetune.DEFAULT_FINE_TUNE``; quick:
+# at most 10 epochs at 3e-4, where 1e-4 needs up to ~25 on the development world).
 FULL = {"n_iter": 100, "max_dbn_frames": 10000, "hidden_layer_sizes": (256, 128),
-        "sim": {"quick": False}, "baselines": {"quick": False}}
+        "fine_tune": None, "sim": {"quick": False}, "baselines": {"quick": False}}
 
 
 QUICK = {"n_iter": 10, "max_dbn_frames": 3000, "hidden_layer_sizes": (256, 128),
-         "sim": {"quick": True}, "baselines": {"quick": True}}
+         "fine_tune": {"learning_rate": 3e-4, "max_epochs": 10}, "sim": {"quick": True},
+         "baselines": {"quick": True}}
 
 
 def simulated_world(quick=False, random_state=0, cache=None):
@@ -99,7 +104,7 @@ def check_sources(cold=None, folder=None, out=None):
 
 def reproduce(*, cold=None, folder=None, out="report", quick=False, random_state=0,
               backend="auto", device="cpu", cache=None, baselines=True, other=None,
-              novelty=True, openset=True):
+              novelty=True, openset=True, recommended=True):
     """The paper's experiments end to end: data -> tiny images -> protocol -> report.
 
     Progress is reported through :func:`tinyplaces._progress.report`, stage by stage:
@@ -134,6 +139,12 @@ def reproduce(*, cold=None, folder=None, out="report", quick=False, random_state
     openset : bool, default=True
         With ``novelty``, on COLD-like data, the leave-one-room-out protocol
         (:mod:`tinyplaces.experiments.openset`): one more alphabet per room.
+    recommended : bool, default=True
+        Beside the paper's settings (the protocol's rows), the recommended settings
+        (``recognizer.RECOMMENDED``, PlaceRecognizer's defaults) and the same DBN
+        fine-tuned with the softmax on each cell's training run
+        (:func:`~tinyplaces.experiments.protocol.settings_rows`): ``results
+        ["settings_rows"]`` and a table of the report.
     baselines : bool, default=True
         Also run the baselines of :mod:`tinyplaces.experiments.baselines` (HOG, GIST,
         PCA + RBF SVM, scikit-learn's RBM, the CNN, ...) on the same tiny images and
@@ -198,18 +209,31 @@ def reproduce(*, cold=None, folder=None, out="report", quick=False, random_state
         labels = np.where(labels == "", np.asarray(index["label"]), labels)
 
     # every setting of the run, passed to the protocol and recorded as such in the results
-    settings = {"threshold": DEFAULT_THRESHOLD, "batch_size": 100,
+    settings = {"threshold": DEFAULT_THRESHOLD, "batch_size": PAPER["batch_size"],
                 "C": DEFAULT_C["softmax"], "svm_C": DEFAULT_C["svm"],
-                "whitening_params": {"unit_variance": False, **DEFAULT_WHITENING},
+                "whitening_params": dict(PAPER["whitening_params"]),
                 "smoothing": 1.0}
+    on_device = {} if device == "cpu" else {"device": device}
+    paper_dbn = {**PAPER["dbn_params"], **on_device}
     t0 = time.perf_counter()
     results, artifacts = run_protocol(
         tiny, labels, cells, sequence_ids=np.asarray(index["sequence_id"]),
         temporal=temporal, n_iter=mode["n_iter"], max_dbn_frames=mode["max_dbn_frames"],
         hidden_layer_sizes=mode["hidden_layer_sizes"],
-        backend=backend, random_state=random_state,
-        dbn_params=None if device == "cpu" else {"device": device}, **settings)
+        backend=backend, random_state=random_state, dbn_params=paper_dbn, **settings)
     timings["protocol_s"] = time.perf_counter() - t0
+    if recommended:
+        from tinyplaces.experiments.protocol import settings_rows
+
+        t0 = time.perf_counter()
+        results["settings_rows"] = settings_rows(
+            tiny, labels, cells, {**RECOMMENDED, "n_iter": mode["n_iter"],
+                                  "dbn_params": {**RECOMMENDED["dbn_params"], **on_device}},
+            sequence_ids=np.asarray(index["sequence_id"]), paper=results,
+            C=settings["C"], threshold=settings["threshold"],
+            max_dbn_frames=mode["max_dbn_frames"], backend=backend,
+            fine_tune_params=mode["fine_tune"], random_state=random_state)
+        timings["settings_rows_s"] = time.perf_counter() - t0
     if baselines:
         from tinyplaces.experiments.baselines import run_baselines
 
@@ -236,7 +260,9 @@ def reproduce(*, cold=None, folder=None, out="report", quick=False, random_state
                    "whitening_epsilon": settings["whitening_params"]["epsilon"],
                    "whitening_unit_variance": settings["whitening_params"]["unit_variance"],
                    "hmm_smoothing": settings["smoothing"], "label": "category",
-                   "temporal": temporal, "baselines": bool(baselines)},
+                   "temporal": temporal, "baselines": bool(baselines),
+                   "dbn_params": paper_dbn, "recommended": bool(recommended),
+                   "fine_tune": mode["fine_tune"]},
         "seeds": {"random_state": int(random_state)},
         "versions": versions(),
         **results,
@@ -251,7 +277,7 @@ def reproduce(*, cold=None, folder=None, out="report", quick=False, random_state
                 "hidden_layer_sizes": mode["hidden_layer_sizes"], "backend": backend,
                 "batch_size": settings["batch_size"],
                 "whitening_params": settings["whitening_params"],
-                "dbn_params": None if device == "cpu" else {"device": device}},
+                "dbn_params": paper_dbn},
             C=settings["C"], threshold=settings["threshold"], random_state=random_state)
         results["timings"]["novelty_s"] = time.perf_counter() - t0
     report("Figure 1's sample frames")

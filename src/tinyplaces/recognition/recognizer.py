@@ -28,6 +28,7 @@ G. E. Hinton, R. R. Salakhutdinov, "Reducing the dimensionality of data with neu
 networks", Science 313, 2006.
 """
 
+import copy
 from numbers import Integral, Real
 
 import numpy as np
@@ -41,6 +42,7 @@ from tinyplaces._validation import Interval, StrOptions, validate_parameter_cons
 from tinyplaces.exceptions import InputError
 from tinyplaces.recognition.calibration import fit_with_temperature, held_out_blocks
 from tinyplaces.recognition.decision import DEFAULT_THRESHOLD, decide, mark_novel
+from tinyplaces.recognition.finetune import DEFAULT_FINE_TUNE
 from tinyplaces.recognition.novelty import (
     DEFAULT_QUANTILE,
     NoveltyDetector,
@@ -49,18 +51,16 @@ from tinyplaces.recognition.novelty import (
 )
 from tinyplaces.recognition.temporal import HMMFilter, check_lengths
 
-__all__ = ["DEFAULT_C", "DEFAULT_TINY", "DEFAULT_WHITENING", "RECOMMENDED", "PlaceRecognizer",
-           "make_head"]
+__all__ = ["DEFAULT_C", "DEFAULT_DBN", "DEFAULT_TINY", "DEFAULT_WHITENING", "PAPER",
+           "RECOMMENDED", "PlaceRecognizer", "make_head"]
 
 DEFAULT_TINY = {"n_jobs": -1}
-DEFAULT_WHITENING = {"epsilon": 0.01}  # see whitening_params in PlaceRecognizer
 
-# The recommended alphabet: ``PlaceRecognizer(**RECOMMENDED)``. PlaceRecognizer's defaults
-# are the paper's settings (768-256-128, 100 epochs, batch 100, learning rate 0.002, weight
-# decay 0.0002, momentum); these are the ones the study of issue 10
-# (benchmarks/study_alphabet.py, table in DEVELOPERS.md) found, on the development world
-# (simulated, seed 1) and the Places365 photographs' train/eval split, never on the
-# default seed-0 world. Each ingredient and why:
+# The recommended settings, PlaceRecognizer's defaults: ``PlaceRecognizer()`` is
+# ``PlaceRecognizer(**RECOMMENDED)``. The study of issue 10 (benchmarks/study_alphabet.py,
+# tables in docs/study_alphabet.md) found them on the development world (simulated, seed
+# 1) and the Places365 photographs' train/eval split, never on the default seed-0 world.
+# Each ingredient and why:
 # - whitened data at unit variance (the Gaussian RBM's sigma = 1 assumes it; epsilon
 #   0.01 leaves ~0.35 std on the simulated world), epsilon 0.001: more of the fine
 #   directions, so that a filter can be compact;
@@ -71,15 +71,32 @@ DEFAULT_WHITENING = {"epsilon": 0.01}  # see whitening_params in PlaceRecognizer
 #   image-wide: the data are nearly rotation-symmetric once whitened, and L1 plus sparse
 #   units break that symmetry towards local parts);
 # - 512 first-layer units: +2.6 points over 256 on the development world.
+DEFAULT_WHITENING = {"epsilon": 0.001, "unit_variance": True}  # whitening_params=None
+DEFAULT_DBN = {"layer_params": [                               # dbn_params=None
+    {"learning_rate": 0.01, "sparsity_target": 0.05, "sparsity_cost": 0.5,
+     "weight_decay_l1": 0.005},
+    {}]}
 RECOMMENDED = {
     "hidden_layer_sizes": (512, 128),
     "n_iter": 100,
     "batch_size": 100,
-    "whitening_params": {"epsilon": 0.001, "unit_variance": True},
-    "dbn_params": {"layer_params": [
-        {"learning_rate": 0.01, "sparsity_target": 0.05, "sparsity_cost": 0.5,
-         "weight_decay_l1": 0.005},
-        {}]},
+    "whitening_params": DEFAULT_WHITENING,
+    "dbn_params": DEFAULT_DBN,
+}
+
+# The paper's settings exactly (its section 5): 768-256-128, 100 epochs, batch 100,
+# learning rate 0.002 and weight decay 0.0002 in both layers, momentum (0.5 for 5 epochs,
+# then 0.9), with the regularised ZCA these defaults had before the study (epsilon 0.01,
+# not rescaled; the paper does not give its epsilon). ``PlaceRecognizer(**PAPER)``;
+# reproduce's "paper" row. The Bernoulli RBM's own default learning rate is 0.02, so the
+# top layer's 0.002 is written out (before issue 10 reproduce's row trained it at 0.02).
+PAPER = {
+    "hidden_layer_sizes": (256, 128),
+    "n_iter": 100,
+    "batch_size": 100,
+    "whitening_params": {"epsilon": 0.01, "unit_variance": False},
+    "dbn_params": {"layer_params": [{"learning_rate": 0.002, "weight_decay": 0.0002},
+                                    {"learning_rate": 0.002, "weight_decay": 0.0002}]},
 }
 
 
@@ -152,16 +169,20 @@ class PlaceRecognizer(ClassifierMixin, TransformerMixin, BaseEstimator):
         ``"cnn"``: a small convolutional network learns features and classifier together
         from the tiny images (needs PyTorch, the ``torch`` extra; ``head`` must be
         ``"softmax"``; the DBN, whitening and ``C`` settings do not apply).
-    hidden_layer_sizes : tuple of int, default=(256, 128)
-        DBN layer sizes (Gaussian-Bernoulli RBM 768->256, then Bernoulli RBM 256->128).
+    hidden_layer_sizes : tuple of int, default=(512, 128)
+        DBN layer sizes (Gaussian-Bernoulli RBM 768->512, then Bernoulli RBM 512->128;
+        the paper's are (256, 128), see ``PAPER``).
     n_iter : int, default=100
         DBN epochs per layer (the paper: 100).
     batch_size : int, default=100
         DBN mini-batch size.
     dbn_params : dict or None, default=None
         Any further keyword arguments of :class:`tinyplaces.DBN`, e.g.
-        ``{"layer_params": [{"learning_rate": 0.002}, {"learning_rate": 0.02}]}`` (the
-        DBN's defaults are the paper's: learning rate 0.002, weight decay 0.0002).
+        ``{"layer_params": [{"learning_rate": 0.002}, {"learning_rate": 0.02}]}``. None
+        means ``DEFAULT_DBN``, the recommended first layer (learning rate 0.01, sparsity
+        target 0.05 at cost 0.5, L1 weight decay 0.005; see ``RECOMMENDED``); ``{}`` the
+        DBN's own defaults, which are the paper's (learning rate 0.002, weight decay
+        0.0002, momentum).
     cnn_params : dict or None, default=None
         Keyword arguments of :class:`tinyplaces.recognition.cnn.TinyCNN` with
         ``features="cnn"`` (its defaults otherwise), e.g. ``{"n_epochs": 60}``;
@@ -173,13 +194,11 @@ class PlaceRecognizer(ClassifierMixin, TransformerMixin, BaseEstimator):
         ``{"n_jobs": -1}`` (batches decoded on every core; one frame is decoded inline).
     whitening_params : dict or None, default=None
         Keyword arguments of :class:`tinyplaces.ZCAWhitening`; None means
-        ``{"epsilon": 0.01}``, a regularised ZCA: with pixel values in [0, 1] a smaller
-        epsilon blows up the noise directions, and over-fits when there are fewer frames
-        than 768 pixels. It leaves the whitened data below unit variance (about 0.35
-        standard deviation on the simulated world); ``{"epsilon": 0.01, "unit_variance":
-        True}`` rescales them to the unit variance the Gaussian RBM (sigma = 1) assumes,
-        which on the default simulated world changed the mean softmax accuracy by -0.4
-        points (72.3 % vs 72.7 %), so it is not the default.
+        ``DEFAULT_WHITENING``, ``{"epsilon": 0.001, "unit_variance": True}``: whitened
+        data rescaled to the unit variance the Gaussian RBM (sigma = 1) assumes, with
+        the small epsilon the recommended DBN needs (see ``RECOMMENDED``). The paper's
+        settings (``PAPER``) use ``{"epsilon": 0.01}``, a stronger regularisation that
+        leaves the data at about 0.35 standard deviation on the simulated world.
     C : float or None, default=None
         Inverse L2 penalty of the classifier (on standardised features); None takes the
         head's default, 0.01 for softmax and 0.001 for the SVM (``DEFAULT_C``; the two
@@ -189,6 +208,16 @@ class PlaceRecognizer(ClassifierMixin, TransformerMixin, BaseEstimator):
         threshold.
     max_iter : int, default=1000
         Iterations of the classifier's solver.
+    fine_tune : bool, default=False
+        After the head, fine-tune DBN and softmax together by back-propagation
+        (:mod:`tinyplaces.recognition.finetune`; the paper's future work), on the
+        training frames only, stopping early on time-contiguous blocks of them held out
+        of training (:func:`~tinyplaces.recognition.calibration.held_out_blocks`: 20 %
+        of each run in 20 blocks, every 5th photograph). The novelty model keeps the
+        generative DBN (``novelty_dbn_``). Needs ``features="dbn"``, ``head="softmax"``.
+    fine_tune_params : dict or None, default=None
+        Any of ``learning_rate``, ``batch_size``, ``max_epochs``, ``patience`` of
+        :func:`~tinyplaces.recognition.finetune.fine_tune`; None: ``DEFAULT_FINE_TUNE``.
     threshold : float in [0, 1] or None, default=0.55
         Default confidence threshold of :meth:`predict` (softmax head only).
     unknown_label : str, default="unknown"
@@ -230,8 +259,12 @@ class PlaceRecognizer(ClassifierMixin, TransformerMixin, BaseEstimator):
         Frames whose :meth:`novelty_score` exceeds it are novel (``novelty_``'s cut; may
         be set).
     novelty_dbn_ : DBN
-        With ``features="pixels"`` or ``"cnn"`` only: a DBN fitted on the whitened frames
-        for the novelty model alone (the classifier does not see it).
+        With ``features="pixels"`` or ``"cnn"``: a DBN fitted on the whitened frames
+        for the novelty model alone (the classifier does not see it); with
+        ``fine_tune=True``: the generative DBN, before fine-tuning.
+    fine_tune_history_ : dict
+        With ``fine_tune=True``: ``held_out_log_loss`` and ``train_loss`` per epoch
+        (epoch 0: before fine-tuning) and ``best_epoch``, the epoch kept.
     novelty_whitening_ : ZCAWhitening
         With ``features="cnn"`` only: the novelty model's own whitening.
     n_iter_ : int or ndarray of shape (1,)
@@ -276,6 +309,8 @@ class PlaceRecognizer(ClassifierMixin, TransformerMixin, BaseEstimator):
         "whitening_params": [dict, None],
         "C": [Interval(Real, 0, None, closed="neither"), None],
         "max_iter": [Interval(Integral, 1, None, closed="left")],
+        "fine_tune": ["boolean"],
+        "fine_tune_params": [dict, None],
         "threshold": [Interval(Real, 0, 1, closed="both"), None],
         "unknown_label": [str],
         "temporal_smoothing": [Interval(Real, 0, None, closed="neither")],
@@ -286,10 +321,11 @@ class PlaceRecognizer(ClassifierMixin, TransformerMixin, BaseEstimator):
         "verbose": ["verbose"],
     }
 
-    def __init__(self, head="softmax", features="dbn", hidden_layer_sizes=(256, 128),
+    def __init__(self, head="softmax", features="dbn", hidden_layer_sizes=(512, 128),
                  n_iter=100, batch_size=100, dbn_params=None, cnn_params=None,
                  backend="numpy", tiny_params=None, whitening_params=None, C=None,
-                 max_iter=1000, threshold=DEFAULT_THRESHOLD, unknown_label="unknown",
+                 max_iter=1000, fine_tune=False, fine_tune_params=None,
+                 threshold=DEFAULT_THRESHOLD, unknown_label="unknown",
                  temporal_smoothing=1.0, calibration="none",
                  novelty_quantile=DEFAULT_QUANTILE, novelty_label="novel",
                  random_state=None, verbose=0):
@@ -305,6 +341,8 @@ class PlaceRecognizer(ClassifierMixin, TransformerMixin, BaseEstimator):
         self.whitening_params = whitening_params
         self.C = C
         self.max_iter = max_iter
+        self.fine_tune = fine_tune
+        self.fine_tune_params = fine_tune_params
         self.threshold = threshold
         self.unknown_label = unknown_label
         self.temporal_smoothing = temporal_smoothing
@@ -322,6 +360,14 @@ class PlaceRecognizer(ClassifierMixin, TransformerMixin, BaseEstimator):
         if self.features == "cnn" and self.head != "softmax":
             raise InputError(f"features='cnn' needs head='softmax' (the network ends in its "
                              f"own softmax); got head={self.head!r}.")
+        if self.fine_tune and (self.features != "dbn" or self.head != "softmax"):
+            raise InputError(f"fine_tune=True back-propagates through the DBN into the "
+                             f"softmax: it needs features='dbn' and head='softmax'; got "
+                             f"features={self.features!r}, head={self.head!r}.")
+        unknown = set(self.fine_tune_params or {}) - set(DEFAULT_FINE_TUNE)
+        if unknown:
+            raise InputError(f"fine_tune_params: unknown keys {sorted(unknown)}; expected "
+                             f"some of {sorted(DEFAULT_FINE_TUNE)}.")
 
     def _make_feature_steps(self):
         from tinyplaces.preprocessing import TinyImages, ZCAWhitening
@@ -342,7 +388,7 @@ class PlaceRecognizer(ClassifierMixin, TransformerMixin, BaseEstimator):
     def _make_dbn(self):
         from tinyplaces.rbm import DBN
 
-        kw = dict(self.dbn_params or {})
+        kw = copy.deepcopy(DEFAULT_DBN if self.dbn_params is None else self.dbn_params)
         kw.update(hidden_layer_sizes=tuple(int(h) for h in self.hidden_layer_sizes),
                   n_iter=self.n_iter, batch_size=self.batch_size, backend=self.backend,
                   random_state=self.random_state, verbose=self.verbose)
@@ -449,11 +495,21 @@ class PlaceRecognizer(ClassifierMixin, TransformerMixin, BaseEstimator):
         check_is_fitted(self, "pipeline_")
         self._validate()
         y = self._check_labels(y)
-        F = self.transform(X)
+        if self.features == "dbn" and hasattr(self, "novelty_dbn_"):
+            # an earlier fine-tuning kept the generative DBN there: start from it again
+            self.pipeline_.steps[2] = ("dbn", self.novelty_dbn_)
+            del self.novelty_dbn_
+        for name in ("fine_tune_history_",):
+            if hasattr(self, name):
+                delattr(self, name)
+        tiny = self._tiny(X)                                       # (n, 768)
+        F = self._features(tiny)
         if y.shape != (F.shape[0],):
             raise InputError(f"y must hold one label per image: got {y.size} labels for "
                              f"{F.shape[0]} images.")
-        if self.features == "cnn":  # held-out tails for early stopping need the runs
+        if self.fine_tune:
+            head, self.temperature_ = self._fit_fine_tuned(tiny, F, y, _lengths_of(X, lengths))
+        elif self.features == "cnn":  # held-out tails for early stopping need the runs
             head, self.temperature_ = self._make_head().fit(
                 F, y, lengths=_lengths_of(X, lengths)), 1.0
         elif self.calibration == "temperature" and self.head == "softmax":
@@ -472,6 +528,34 @@ class PlaceRecognizer(ClassifierMixin, TransformerMixin, BaseEstimator):
         elif hasattr(self, "hmm_"):
             del self.hmm_
         return self
+
+    def _fit_fine_tuned(self, tiny, F, y, lengths):
+        """The head fitted on the frames kept by ``held_out_blocks``, then DBN and head
+        fine-tuned together on them (:func:`~tinyplaces.recognition.finetune.fine_tune`),
+        stopping on the held-out blocks; the generative DBN becomes ``novelty_dbn_``.
+        With ``calibration="temperature"`` the temperature is fitted on the same held-out
+        blocks. Returns the tuned head and the temperature."""
+        from tinyplaces.recognition.calibration import TemperatureScaling, head_logits
+        from tinyplaces.recognition.finetune import fine_tune
+
+        held, kept = held_out_blocks(check_lengths(lengths, len(y)))
+        held &= np.isin(y, y[kept])   # rooms only in held-out frames stay in training
+        if not held.any():
+            raise InputError(f"fine_tune=True needs frames held out of training to stop "
+                             f"on; none could be held out of {len(y)} frames.")
+        head = self._make_head().fit(F[~held], y[~held])
+        steps = self.pipeline_.named_steps
+        dbn, head, self.fine_tune_history_ = fine_tune(
+            steps["dbn"], steps["scale"], head, self._whiten(tiny), y, held, C=head.C,
+            random_state=self.random_state,
+            **{**DEFAULT_FINE_TUNE, **(self.fine_tune_params or {})})
+        self.novelty_dbn_ = steps["dbn"]   # the novelty model's density stays generative
+        self.pipeline_.steps[2] = ("dbn", dbn)
+        if self.calibration != "temperature":
+            return head, 1.0
+        ts = TemperatureScaling().fit(head_logits(head, self._features(tiny[held])),
+                                      np.searchsorted(head.classes_, y[held]))
+        return head, ts.temperature_
 
     @staticmethod
     def _check_labels(y):
@@ -493,7 +577,10 @@ class PlaceRecognizer(ClassifierMixin, TransformerMixin, BaseEstimator):
         """Features the classifier sees: DBN activations (n, 128) or whitened pixels (n, 768),
         standardised; with ``features="cnn"`` the tiny images themselves (n, 768)."""
         check_is_fitted(self, "pipeline_")
-        tiny = self.pipeline_.named_steps["tiny"].transform(X)   # (n, 768) float32
+        return self._features(self._tiny(X))
+
+    def _features(self, tiny):
+        """:meth:`transform` of tiny images (n, 768)."""
         if self.features == "cnn":
             return tiny
         H = self._whiten(tiny)                                     # (n, 768) float32
