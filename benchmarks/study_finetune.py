@@ -48,7 +48,13 @@ def main():
     ap.add_argument("--quick", action="store_true", help="reproduce's QUICK epochs/frames")
     ap.add_argument("--ft", default="", help="fine_tune_params, k=v,k=v")
     ap.add_argument("--no-paper", action="store_true")
+    ap.add_argument("--backend", choices=["numpy", "torch"], default="torch",
+                    help="DBN backend (torch: one thread)")
     args = ap.parse_args()
+    if args.backend == "torch":
+        import torch
+
+        torch.set_num_threads(1)
     from tinyplaces.experiments.protocol import run_protocol, settings_rows
     from tinyplaces.experiments.reproduce import FULL, QUICK
     from tinyplaces.recognition.recognizer import PAPER, RECOMMENDED
@@ -61,15 +67,19 @@ def main():
     paper = None
     if not args.no_paper:
         paper, _ = run_protocol(tiny, labels, cells, sequence_ids=seq, temporal=temporal,
-                                backend="numpy", max_dbn_frames=mode["max_dbn_frames"],
+                                backend=args.backend, max_dbn_frames=mode["max_dbn_frames"],
                                 **{**PAPER, "n_iter": mode["n_iter"]})
     t_paper = time.perf_counter() - t0
-    rows = settings_rows(tiny, labels, cells, {**RECOMMENDED, "n_iter": mode["n_iter"]},
+    rows, _ = settings_rows(tiny, labels, cells, {**RECOMMENDED, "n_iter": mode["n_iter"]},
                          sequence_ids=seq, paper=paper, max_dbn_frames=mode["max_dbn_frames"],
-                         fine_tune_params=ft)
+                         fine_tune_params=ft, backend=args.backend)
     print(json.dumps({"data": args.data, "quick": args.quick, "ft": ft,
                       "summary": rows["summary"], "timings": rows["timings"],
-                      "paper_s": t_paper,
+                      "paper_s": t_paper, "backend": args.backend,
+                      "paper_summary": None if paper is None else {
+                          k: paper["summary"][k] for k in ("no_threshold", "pixels_softmax")},
+                      "paper_dbn_fit_s": None if paper is None
+                      else paper["timings"]["dbn_fit_s"],
                       "best_epochs": [c["fine_tuned"]["best_epoch"] for c in rows["cells"]],
                       "cells": [{k: (v["no_threshold"] if isinstance(v, dict) else v)
                                  for k, v in c.items()} for c in rows["cells"]],

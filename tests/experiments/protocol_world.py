@@ -11,8 +11,11 @@ CHANCE = 1 / len(ROOMS)  # every room is visited equally long: 20 % by guessing 
 CONDS = {"cloudy": 1.0, "night": 0.8, "sunny": 1.15}  # illumination: a brightness gain
 # DBN settings that learn this world in a second: with the default learning rates
 # (0.002 / 0.02) 3-20 epochs left the DBN features at 21-32 % on such worlds (the world
-# before this one: 27.6 % with 4 rooms, chance 25 %).
+# before this one: 27.6 % with 4 rooms, chance 25 %). The whitening is the paper's row's
+# (epsilon 0.01), for which the tests' figures were measured (the recognizer's default,
+# epsilon 0.001 at unit variance, needs more frames than this world's 2,400).
 FAST_DBN = {"hidden_layer_sizes": (32, 16), "n_iter": 10, "batch_size": 20,
+            "whitening_params": {"epsilon": 0.01, "unit_variance": False},
             "dbn_params": {"layer_params": [{"learning_rate": 0.01},
                                             {"learning_rate": 0.05}]}}
 

@@ -232,3 +232,31 @@ def test_curve_consistent_with_threshold_scores(protocol_run):
     pooled = sum(cell["no_threshold"] * cell["n_frames"] for cell in results["table1"]) / n
     assert c["accuracy"][-1] == pytest.approx(pooled)
     assert threshold_scores(["a"], [[1.0, 0.0]], ["a", "b"]) == (1.0, 1.0)
+
+
+def test_settings_rows_recommended_and_fine_tuned_see_no_test_label(protocol_run):
+    """The recommended and fine-tuned rows (and their pixels) beside the paper's: each
+    cell's classifiers and fine-tuning see its training run only, so permuting the labels
+    of the frames that only serve as tests moves no probability; fine-tuning keeps an
+    epoch per cell and the paper's row is the protocol's."""
+    from protocol_world import FAST_DBN
+
+    from tinyplaces.experiments.protocol import settings_rows
+
+    idx, tiny, results, _, _ = protocol_run
+    labels = np.asarray(idx["category"]).copy()
+    kw = {"sequence_ids": np.asarray(idx["sequence_id"]), "C": 0.1, "random_state": 0,
+          "fine_tune_params": {"max_epochs": 4, "learning_rate": 1e-3}}
+    settings = FAST_DBN   # this small world's settings, not the recommended ones
+    rows, art = settings_rows(tiny, labels, cold_cells(idx), settings, paper=results, **kw)
+    assert rows["summary"]["paper"]["no_threshold"] == results["summary"]["no_threshold"]
+    for name in ("recommended", "fine_tuned", "pixels"):
+        assert 0.5 < rows["summary"][name]["no_threshold"] <= 1
+    assert all(0 <= c["fine_tuned"]["best_epoch"] <= 4 for c in rows["cells"])
+    train = np.unique(np.concatenate([c["train"] for c in cold_cells(idx)]))
+    test_only = np.setdiff1d(np.arange(len(labels)), train)
+    labels[test_only] = np.random.default_rng(1).permutation(labels[test_only])
+    _, again = settings_rows(tiny, labels, cold_cells(idx), settings, **kw)
+    for before, after in zip(art["proba"], again["proba"], strict=True):
+        for name in ("recommended", "fine_tuned", "pixels"):
+            np.testing.assert_array_equal(before[name], after[name], err_msg=name)

@@ -203,3 +203,31 @@ def test_report_reads_the_curve_at_the_papers_acceptance_rates():
     assert "75.0 % on 100 % of the frames (threshold 0.30)" in line  # 80 %: next point
     assert line.endswith("all frames: 75.0 %.")
     assert R._coverage_lines(None) == [] and R._coverage_lines({"coverage": []}) == []
+
+
+def test_settings_rows_are_a_table_with_the_comparisons_said():
+    """The paper's, recommended and fine-tuned rows per cell, their means, the training
+    times, and each comparison said plainly whichever way it goes."""
+    def row(acc, thr=None):
+        return {"no_threshold": acc, "threshold": thr, "acceptance": 0.5 if thr else None,
+                "per_test_condition_mean": acc}
+
+    cells = [{"lab": "labA", "train_condition": "cloudy", "paper": row(0.70, 0.8),
+              "recommended": row(0.74, 0.85), "fine_tuned": {**row(0.72), "best_epoch": 3,
+                                                             "train_s": 1.25},
+              "pixels": row(0.73), "paper_pixels": row(0.69)}]
+    summary = {k: v for k, v in cells[0].items() if isinstance(v, dict)}
+    results = {"settings_rows": {"cells": cells, "summary": {**summary, "n_cells": 1},
+                                 "timings": {"recommended_dbn_fit_s": 12.0,
+                                             "recommended_cells_s": 0.5,
+                                             "fine_tune_cells_s": 1.3}},
+               "timings": {"dbn_fit_s": 8.0}}
+    text = "\n".join(R._settings_lines(results, 0.55))
+    assert "| labA | cloudy | 70.0 | 74.0 | 72.0 | 73.0 | 69.0 | 3, 1.2 |" in text
+    assert "| **mean** (1 cells) | | **70.0** | **74.0** | **72.0** |" in text
+    assert "paper's alphabet 8 s, the recommended 12 s" in text
+    assert "Recommended vs the paper's settings: +4.0 points — the recommended row " \
+           "beats the paper's row here" in text
+    assert "Fine-tuned vs recommended: -2.0 points — fine-tuning does not beat" in text
+    assert "pixels by >= 3 points': +1.0 points — not met." in text
+    assert R._settings_lines({}, 0.55) == []

@@ -470,14 +470,18 @@ def settings_rows(tiny, labels, cells, settings, *, sequence_ids=None, paper=Non
 
     Returns
     -------
-    dict
-        ``cells``: per cell ``lab``, ``train_condition`` and for each row its
+    results : dict
+        JSON-able: ``cells``: per cell ``lab``, ``train_condition`` and for each row its
         ``no_threshold``, ``threshold``, ``acceptance`` (pooled over the test frames),
         ``per_test_condition_mean`` (the mean over the test illuminations of
         ``no_threshold``) and, for the fine-tuned row, ``train_s`` and ``best_epoch``;
         ``summary``: the mean of each over the cells (as :func:`summarize` takes it);
         ``timings``: ``recommended_dbn_fit_s`` (the alphabet), ``recommended_cells_s``,
         ``fine_tune_cells_s``; ``settings``: what was run.
+    artifacts : dict
+        ``proba``: per cell, the test rows' probabilities (m, k) of each row
+        (``"recommended"``, ``"fine_tuned"``, ``"pixels"``), in the order of the cell's
+        test rows.
     """
     C = DEFAULT_C["softmax"] if C is None else C
     tiny, labels = _as_tiny(tiny), np.asarray(labels)
@@ -491,7 +495,7 @@ def settings_rows(tiny, labels, cells, settings, *, sequence_ids=None, paper=Non
                "recommended_cells_s": 0.0, "fine_tune_cells_s": 0.0}
     W = rec.pipeline_[:2].transform(tiny)                          # (n, 768) whitened
     W = StandardScaler().fit(W[train_rows]).transform(W)
-    out = []
+    out, probas = [], []
     stage = f"recommended and fine-tuned rows of the {len(cells)} cells"
     report(stage, 0, len(cells))
     for i, cell in enumerate(cells):
@@ -502,10 +506,11 @@ def settings_rows(tiny, labels, cells, settings, *, sequence_ids=None, paper=Non
         if lengths is None or len(lengths) == len(tr):   # photographs: no time order
             lengths = np.ones(len(tr), dtype=int)
         entry = {"lab": cell["lab"], "train_condition": cell["train_condition"]}
+        probas.append({})
         for name, tune in (("recommended", False), ("fine_tuned", True)):
             t1 = time.perf_counter()
             rec.set_params(fine_tune=tune).fit_head(tiny[tr], labels[tr], lengths)
-            proba = rec.predict_proba(tiny[te])
+            proba = probas[-1][name] = rec.predict_proba(tiny[te])
             dt = time.perf_counter() - t1
             timings["fine_tune_cells_s" if tune else "recommended_cells_s"] += dt
             entry[name] = _row_rates(labels[te], proba, rec.classes_, conds, threshold)
@@ -513,8 +518,9 @@ def settings_rows(tiny, labels, cells, settings, *, sequence_ids=None, paper=Non
             if tune:
                 entry[name]["best_epoch"] = rec.fine_tune_history_["best_epoch"]
         pix = make_head("softmax", C=C, max_iter=max_iter).fit(W[tr], labels[tr])
-        entry["pixels"] = _row_rates(labels[te], pix.predict_proba(W[te]), pix.classes_,
-                                     conds, threshold)
+        probas[-1]["pixels"] = pix.predict_proba(W[te])
+        entry["pixels"] = _row_rates(labels[te], probas[-1]["pixels"], pix.classes_, conds,
+                                     threshold)
         if paper is not None:
             p = paper["table1"][i]
             entry["paper"] = {k: p[k] for k in ("no_threshold", "threshold", "acceptance")}
@@ -531,11 +537,12 @@ def settings_rows(tiny, labels, cells, settings, *, sequence_ids=None, paper=Non
                    for k in ("no_threshold", "threshold", "acceptance",
                              "per_test_condition_mean")} for r in rows}
     summary["n_cells"] = len(out)
-    return {"cells": out, "summary": summary, "timings": timings,
-            "settings": {"recommended": _jsonable(settings),
-                         "fine_tune_params": fine_tune_params},
-            "dbn": {"n_training_frames": int(len(train_rows)),
-                    "locality": locality_summary(_first_layer(rec))}}
+    return ({"cells": out, "summary": summary, "timings": timings,
+             "settings": {"recommended": _jsonable(settings),
+                          "fine_tune_params": fine_tune_params},
+             "dbn": {"n_training_frames": int(len(train_rows)),
+                     "locality": locality_summary(_first_layer(rec))}},
+            {"proba": probas})
 
 
 def _row_rates(y, proba, classes, conds, threshold):

@@ -259,8 +259,8 @@ def _settings_lines(results, thr):
               "s over all cells (training and prediction).", ""]
     rec, ft = sm["recommended"]["no_threshold"], sm["fine_tuned"]["no_threshold"]
     lines.append(f"- Recommended vs the paper's settings: {_signed(_minus(rec, sm, 'paper'))} "
-                 f"points — the recommended settings "
-                 f"{_compare(_minus(rec, sm, 'paper'))} the paper's here.")
+                 f"points — the recommended row "
+                 f"{_compare(_minus(rec, sm, 'paper'))} the paper's row here.")
     lines.append(f"- Fine-tuned vs recommended: {_signed(ft - rec)} points — fine-tuning "
                  f"{_compare(ft - rec)} the generative DBN here.")
     gap = rec - sm["pixels"]["no_threshold"]

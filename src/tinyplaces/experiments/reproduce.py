@@ -226,7 +226,7 @@ def reproduce(*, cold=None, folder=None, out="report", quick=False, random_state
         from tinyplaces.experiments.protocol import settings_rows
 
         t0 = time.perf_counter()
-        results["settings_rows"] = settings_rows(
+        results["settings_rows"], _ = settings_rows(
             tiny, labels, cells, {**RECOMMENDED, "n_iter": mode["n_iter"],
                                   "dbn_params": {**RECOMMENDED["dbn_params"], **on_device}},
             sequence_ids=np.asarray(index["sequence_id"]), paper=results,
