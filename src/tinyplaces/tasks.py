@@ -57,13 +57,13 @@ def train_model(data, model_path, *, labs=None, parts=None, sequences=None, cond
     ``topic`` and ``labels`` apply to ROS bags (:func:`tinyplaces.datasets.load_rosbag`).
     ``features`` and ``cnn_params`` are the recognizer's (``"cnn"``: a TinyCNN, its
     ``device`` set from ``device``); ``device`` is the DBN's otherwise (with the
-    recommended layer settings, ``recognizer.DEFAULT_DBN``). ``fine_tune``: the
+    recommended layer settings, ``recognizer.default_dbn_params``). ``fine_tune``: the
     recognizer's (back-propagation through the DBN and the softmax).
 
     Returns a dict: model path, frames used, rooms, training accuracy, seconds.
     """
     from tinyplaces.persistence import save
-    from tinyplaces.recognition.recognizer import DEFAULT_DBN, PlaceRecognizer
+    from tinyplaces.recognition.recognizer import PlaceRecognizer, default_dbn_params
 
     t0 = time.perf_counter()
     if Path(model_path).expanduser().is_dir():
@@ -82,7 +82,8 @@ def train_model(data, model_path, *, labs=None, parts=None, sequences=None, cond
         rows = rows[np.linspace(0, len(rows) - 1, max_frames).round().astype(int)]
     seq = np.asarray(index["sequence_id"])[rows]
     on_device = {} if device == "cpu" else {"device": device}
-    dbn_params = None if features == "cnn" or not on_device else {**DEFAULT_DBN, **on_device}
+    dbn_params = None if features == "cnn" or not on_device else {
+        **default_dbn_params(len(hidden_layer_sizes)), **on_device}
     if features == "cnn":
         cnn_params = {**(cnn_params or {}), **on_device} or None
     rec = PlaceRecognizer(features=features, head=head,

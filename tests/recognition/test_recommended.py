@@ -54,3 +54,12 @@ def test_paper_settings_reach_the_layers_as_the_paper_states_them():
                 layer.weight_decay_l1, layer.sparsity_target) == (0.002, 0.0002, 0.9, 0.0,
                                                                   None)
     assert PAPER == before
+
+
+def test_default_dbn_params_fit_any_depth():
+    X, y = _data()
+    for sizes in ((16,), (16, 8, 4)):
+        layers = PlaceRecognizer(hidden_layer_sizes=sizes, n_iter=1, random_state=0).fit(
+            X, y).pipeline_.named_steps["dbn"].layers_
+        assert [layer.weight_decay_l1 for layer in layers] == [0.005] + [0.0] * (len(sizes)
+                                                                                 - 1)

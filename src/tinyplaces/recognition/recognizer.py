@@ -52,7 +52,7 @@ from tinyplaces.recognition.novelty import (
 from tinyplaces.recognition.temporal import HMMFilter, check_lengths
 
 __all__ = ["DEFAULT_C", "DEFAULT_DBN", "DEFAULT_TINY", "DEFAULT_WHITENING", "PAPER",
-           "RECOMMENDED", "PlaceRecognizer", "make_head"]
+           "RECOMMENDED", "PlaceRecognizer", "default_dbn_params", "make_head"]
 
 DEFAULT_TINY = {"n_jobs": -1}
 
@@ -72,10 +72,10 @@ DEFAULT_TINY = {"n_jobs": -1}
 #   units break that symmetry towards local parts);
 # - 512 first-layer units: +2.6 points over 256 on the development world.
 DEFAULT_WHITENING = {"epsilon": 0.001, "unit_variance": True}  # whitening_params=None
-DEFAULT_DBN = {"layer_params": [                               # dbn_params=None
-    {"learning_rate": 0.01, "sparsity_target": 0.05, "sparsity_cost": 0.5,
-     "weight_decay_l1": 0.005},
-    {}]}
+# dbn_params=None: the first layer's settings below, the DBN's defaults above it
+_RECOMMENDED_FIRST_LAYER = {"learning_rate": 0.01, "sparsity_target": 0.05,
+                            "sparsity_cost": 0.5, "weight_decay_l1": 0.005}
+DEFAULT_DBN = {"layer_params": [_RECOMMENDED_FIRST_LAYER, {}]}
 RECOMMENDED = {
     "hidden_layer_sizes": (512, 128),
     "n_iter": 100,
@@ -119,6 +119,12 @@ _SVM_INTERCEPT_SCALING = 100.0
 # fewest frames for which it is done (see PlaceRecognizer.fit_features).
 _NOVELTY_HELD_OUT = 0.1
 _NOVELTY_MIN_FRAMES = 1000
+
+
+def default_dbn_params(n_layers):
+    """``dbn_params=None`` for a DBN of ``n_layers`` layers: the recommended first layer
+    (``DEFAULT_DBN``'s), the DBN's defaults for the layers above."""
+    return {"layer_params": [dict(_RECOMMENDED_FIRST_LAYER)] + [{}] * (n_layers - 1)}
 
 
 def make_head(head="softmax", *, C=None, max_iter=1000, random_state=None):
@@ -179,8 +185,9 @@ class PlaceRecognizer(ClassifierMixin, TransformerMixin, BaseEstimator):
     dbn_params : dict or None, default=None
         Any further keyword arguments of :class:`tinyplaces.DBN`, e.g.
         ``{"layer_params": [{"learning_rate": 0.002}, {"learning_rate": 0.02}]}``. None
-        means ``DEFAULT_DBN``, the recommended first layer (learning rate 0.01, sparsity
-        target 0.05 at cost 0.5, L1 weight decay 0.005; see ``RECOMMENDED``); ``{}`` the
+        means the recommended first layer (learning rate 0.01, sparsity target 0.05 at
+        cost 0.5, L1 weight decay 0.005; see ``RECOMMENDED``) under the DBN's defaults
+        for the layers above (:func:`default_dbn_params`); ``{}`` the
         DBN's own defaults, which are the paper's (learning rate 0.002, weight decay
         0.0002, momentum).
     cnn_params : dict or None, default=None
@@ -388,8 +395,10 @@ class PlaceRecognizer(ClassifierMixin, TransformerMixin, BaseEstimator):
     def _make_dbn(self):
         from tinyplaces.rbm import DBN
 
-        kw = copy.deepcopy(DEFAULT_DBN if self.dbn_params is None else self.dbn_params)
-        kw.update(hidden_layer_sizes=tuple(int(h) for h in self.hidden_layer_sizes),
+        sizes = tuple(int(h) for h in self.hidden_layer_sizes)
+        kw = copy.deepcopy(default_dbn_params(len(sizes)) if self.dbn_params is None
+                           else self.dbn_params)
+        kw.update(hidden_layer_sizes=sizes,
                   n_iter=self.n_iter, batch_size=self.batch_size, backend=self.backend,
                   random_state=self.random_state, verbose=self.verbose)
         return DBN(**kw)
