@@ -86,6 +86,15 @@ def test_reproduce_on_a_small_simulated_world(small_quick):
         assert all(0 <= c["baselines"][name]["accuracy"] <= 1 for c in base["cells"])
     assert "## Baselines on the same tiny images and cells" in text
     assert res["config"]["baselines"] is True and res["timings"]["baselines_s"] > 0
+    # the paper's settings beside the recommended ones and the fine-tuned DBN, per cell
+    rows = res["settings_rows"]
+    assert [c["train_condition"] for c in rows["cells"]] == ["cloudy", "night"]
+    assert rows["summary"]["paper"]["no_threshold"] == res["summary"]["no_threshold"]
+    for name in ("recommended", "fine_tuned", "pixels"):
+        assert 0 <= rows["summary"][name]["no_threshold"] <= 1
+    assert res["config"]["recommended"] is True and res["timings"]["settings_rows_s"] > 0
+    assert res["config"]["dbn_params"]["layer_params"][1]["learning_rate"] == 0.002
+    assert "## The paper's settings, the recommended settings, fine-tuning" in text
     # one test run per lab on the robot: trained on cloudy1, tested under night light
     assert [f["run"] for f in res["run_figures"]] == ["sim-saarbruecken/seq1_night1"]
     for name in ("path_sim-saarbruecken_seq1_night1.png",
@@ -108,11 +117,12 @@ def test_reproduce_on_a_small_simulated_world(small_quick):
     world = next((small_quick / "cache").glob("sim-world-quick-*"))
     stamp = (world / "world.json").stat().st_mtime_ns
     again = runner.invoke(app, ["reproduce", "--quick", "--out", str(out), "--backend",
-                                "numpy", "--no-baselines"])
+                                "numpy", "--no-baselines", "--no-recommended"])
     assert again.exit_code == 0, again.output
     assert (world / "world.json").stat().st_mtime_ns == stamp
     res = json.loads((out / "results.json").read_text())
     assert "baselines" not in res and res["config"]["baselines"] is False
+    assert "settings_rows" not in res and res["config"]["recommended"] is False
     assert "## Baselines" not in (out / "report.md").read_text()
 
 

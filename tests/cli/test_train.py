@@ -64,6 +64,25 @@ def test_train_with_cold_selections(tiny_world, tmp_path, monkeypatch_session):
     assert "saved" in result.output
 
 
+def test_train_fine_tune(tmp_path, monkeypatch_session):
+    from tinyplaces import load
+
+    # runs of 120 frames: 20 held-out blocks of 1 frame each to stop on (runs of 40 have
+    # spans of 2 frames, of which 20 % rounds to none, and training says so)
+    world = make_cold_tree(tmp_path / "world", n=120)
+    out = tmp_path / "m.tp"
+    result = runner.invoke(app, ["train", str(world), "-o", str(out), "--fine-tune",
+                                 *FAST])
+    assert result.exit_code == 0, result.output
+    rec = load(out)
+    assert rec.fine_tune and set(rec.fine_tune_history_) == {
+        "held_out_log_loss", "train_loss", "best_epoch"}
+    assert hasattr(rec, "novelty_dbn_")   # the generative DBN, for the novelty model
+    result = runner.invoke(app, ["train", str(world), "-o", str(out), "--fine-tune",
+                                 "--head", "svm", *FAST])
+    assert result.exit_code == 1 and "--fine-tune needs" in result.output
+
+
 def test_train_errors_are_one_line(tmp_path):
     result = runner.invoke(app, ["train", str(tmp_path / "nowhere"), "-o",
                                  str(tmp_path / "m.tp")])
