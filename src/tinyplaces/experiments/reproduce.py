@@ -27,7 +27,9 @@ __all__ = ["FULL", "QUICK", "check_sources", "reproduce", "simulated_world"]
 # for time. The paper's row (the protocol's main run) trains ``recognizer.PAPER`` for
 # these epochs; the recommended and fine-tuned rows ``recognizer.RECOMMENDED`` for the
 # same epochs, fine-tuned with ``fine_tune`` (None: ``finetune.DEFAULT_FINE_TUNE``; quick:
-# at most 10 epochs at 3e-4, where 1e-4 needs up to ~25 on the development world).
+# at most 10 epochs at 3e-4: on the 10-epoch alphabet of a probe of the development
+# world 1e-3 over-fitted the training illumination on some cells within 3-5 epochs, 3e-4
+# gained +3.3 points keeping epochs 0-10).
 FULL = {"n_iter": 100, "max_dbn_frames": 10000, "hidden_layer_sizes": (256, 128),
         "fine_tune": None, "sim": {"quick": False}, "baselines": {"quick": False}}
 

@@ -42,11 +42,12 @@ from tinyplaces.rbm._base import _make_rng, _Params
 __all__ = ["DEFAULT_FINE_TUNE", "FineTuneNetwork", "fine_tune"]
 
 # Adam's step size, mini-batch size, the most epochs and how many epochs without a better
-# held-out log-loss end training. Chosen on the development world (simulated, seed 1),
-# see DEVELOPERS.md ("Fine-tuning"): on its 9 cells (a 10-epoch alphabet) 1e-4 gained
-# +3.7 points over the generative DBN, 3e-4 +3.3; 1e-3 over-fitted the training
-# illumination within 3-5 epochs (on one cell -6 points against +7 on another).
-DEFAULT_FINE_TUNE = {"learning_rate": 1e-4, "batch_size": 100, "max_epochs": 30,
+# held-out log-loss end training. Chosen on the development world (simulated, seed 1) and
+# the Places365 train/eval split, see DEVELOPERS.md ("Two settings and fine-tuning"): with
+# the recommended alphabet (100 epochs) 1e-3 gained +3.4 points over the generative DBN on
+# the development world (3e-4: +2.8, 1e-4: +1.5, both still improving at epoch 30) and
+# +1.5 on the photographs (3e-4 and 1e-4: +1.0 and +1.2), keeping epochs 1-16.
+DEFAULT_FINE_TUNE = {"learning_rate": 1e-3, "batch_size": 100, "max_epochs": 30,
                      "patience": 5}
 
 _ADAM_BETAS, _ADAM_EPS = (0.9, 0.999), 1e-8
@@ -179,7 +180,7 @@ class FineTuneNetwork:
         head.intercept_ = self.params[-1].astype(head.intercept_.dtype)
 
 
-def fine_tune(dbn, scaler, head, V, y, held, *, C, learning_rate=1e-4, batch_size=100,
+def fine_tune(dbn, scaler, head, V, y, held, *, C, learning_rate=1e-3, batch_size=100,
               max_epochs=30, patience=5, random_state=None):
     """Fine-tune ``dbn`` and ``head`` by back-propagation, with early stopping.
 
