@@ -95,6 +95,9 @@ def test_reproduce_on_a_small_simulated_world(small_quick):
     assert res["config"]["recommended"] is True and res["timings"]["settings_rows_s"] > 0
     assert res["config"]["dbn_params"]["layer_params"][1]["learning_rate"] == 0.002
     assert "## The paper's settings, the recommended settings, fine-tuning" in text
+    assert rows["dbn"]["locality"]["median_spread"] > 0       # Figure 2 of that alphabet
+    assert (out / "fig2_filters_recommended.png").read_bytes().startswith(PNG)
+    assert "](fig2_filters_recommended.png)" in text
     # one test run per lab on the robot: trained on cloudy1, tested under night light
     assert [f["run"] for f in res["run_figures"]] == ["sim-saarbruecken/seq1_night1"]
     for name in ("path_sim-saarbruecken_seq1_night1.png",
@@ -112,7 +115,7 @@ def test_reproduce_on_a_small_simulated_world(small_quick):
         "writing the report")]
     assert mine == sorted(mine)
     assert "classifiers of the 2 cells (train, test): 2/2 in " in result.stderr
-    assert "writing the report: 7/7 in " in result.stderr
+    assert "writing the report: 8/8 in " in result.stderr
     # the world is cached: a second run reuses it (and the tiny-image store)
     world = next((small_quick / "cache").glob("sim-world-quick-*"))
     stamp = (world / "world.json").stat().st_mtime_ns

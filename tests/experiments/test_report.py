@@ -230,4 +230,11 @@ def test_settings_rows_are_a_table_with_the_comparisons_said():
            "beats the paper's row here" in text
     assert "Fine-tuned vs recommended: -2.0 points — fine-tuning does not beat" in text
     assert "pixels by >= 3 points': +1.0 points — not met." in text
+    assert "fig2_filters_recommended" not in text                 # no locality, no figure
+    results["settings_rows"]["dbn"] = {"locality": {
+        "median_spread": 2.0, "random_median_spread": 11.5, "ratio_to_random": 0.17}}
+    text = "\n".join(R._settings_lines(results, 0.55))
+    assert "- The recommended alphabet's first-layer features: median spread 2.0 px " \
+           "against 11.5 px" in text and "target <= 0.5: localized" in text
+    assert "![Figure 2 of the recommended settings](fig2_filters_recommended.png)" in text
     assert R._settings_lines({}, 0.55) == []

@@ -481,7 +481,8 @@ def settings_rows(tiny, labels, cells, settings, *, sequence_ids=None, paper=Non
     artifacts : dict
         ``proba``: per cell, the test rows' probabilities (m, k) of each row
         (``"recommended"``, ``"fine_tuned"``, ``"pixels"``), in the order of the cell's
-        test rows.
+        test rows; ``filters``: the recommended alphabet's first-layer features
+        (n_hidden, 768), for its Figure 2.
     """
     C = DEFAULT_C["softmax"] if C is None else C
     tiny, labels = _as_tiny(tiny), np.asarray(labels)
@@ -542,7 +543,7 @@ def settings_rows(tiny, labels, cells, settings, *, sequence_ids=None, paper=Non
                           "fine_tune_params": fine_tune_params},
              "dbn": {"n_training_frames": int(len(train_rows)),
                      "locality": locality_summary(_first_layer(rec))}},
-            {"proba": probas})
+            {"proba": probas, "filters": _first_layer(rec)})
 
 
 def _row_rates(y, proba, classes, conds, threshold):

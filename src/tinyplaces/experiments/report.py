@@ -257,6 +257,10 @@ def _settings_lines(results, thr):
               f"{t['recommended_dbn_fit_s']:.0f} s (once for all cells); the softmax on it "
               f"{t['recommended_cells_s']:.1f} s and fine-tuning {t['fine_tune_cells_s']:.1f} "
               "s over all cells (training and prediction).", ""]
+    loc = r.get("dbn", {}).get("locality")
+    if loc:
+        lines += [*_locality_lines(loc, "The recommended alphabet's first-layer features"),
+                  "![Figure 2 of the recommended settings](fig2_filters_recommended.png)", ""]
     rec, ft = sm["recommended"]["no_threshold"], sm["fine_tuned"]["no_threshold"]
     lines.append(f"- Recommended vs the paper's settings: {_signed(_minus(rec, sm, 'paper'))} "
                  f"points — the recommended row "
@@ -420,12 +424,12 @@ def _visit_vote_lines(summary):
             "must find the visits itself, online."]
 
 
-def _locality_lines(loc):
+def _locality_lines(loc, subject="First-layer features"):
     """The alphabet's locality: median first-layer spread against random filters'."""
     if not loc:
         return []
     verdict = "localized" if loc["ratio_to_random"] <= 0.5 else "not localized"
-    return [f"- First-layer features: median spread {loc['median_spread']:.1f} px against "
+    return [f"- {subject}: median spread {loc['median_spread']:.1f} px against "
             f"{loc['random_median_spread']:.1f} px for Gaussian random filters (ratio "
             f"{loc['ratio_to_random']:.2f}; target <= 0.5: {verdict})."]
 
@@ -501,11 +505,12 @@ def plot_samples(samples, path):
     _save(figure_samples(samples), path)
 
 
-def figure_filters(components, n_show=100):
+def figure_filters(components, n_show=100, which=None):
     """Figure 2: first-layer features (rows of ``components``, (n_hidden, 768)) as 32x24,
     sorted by spatial spread (:func:`tinyplaces.experiments.alphabet.filter_spread`):
     the ``n_show // 2`` most localized, then the least localized, each titled with its
-    spread in pixels."""
+    spread in pixels; ``which`` names the settings in the title (e.g. "the recommended
+    settings")."""
     from tinyplaces.experiments.alphabet import filter_spread, random_filter_spread
 
     W = np.asarray(components)
@@ -524,18 +529,19 @@ def figure_filters(components, n_show=100):
         lim = np.abs(W[i]).max() or 1.0
         ax.imshow(W[i].reshape(24, 32), cmap="gray", vmin=-lim, vmax=lim)
         ax.set_title(f"{spread[i]:.1f}", fontsize=6, pad=1)
-    which = (f"the {n_show // 2} most and {n - n_show // 2} least localized of {len(W)}"
+    shown = (f"the {n_show // 2} most and {n - n_show // 2} least localized of {len(W)}"
              if n < len(W) else f"all {len(W)}, most localized first")
-    fig.suptitle(f"Figure 2. First-layer DBN features, 32x24: {which}\nspread in px above "
+    of = f" ({which})" if which else ""
+    fig.suptitle(f"Figure 2{of}. First-layer DBN features, 32x24: {shown}\nspread in px above "
                  f"each (median {np.nanmedian(spread):.1f}; Gaussian random filters "
                  f"{random_filter_spread():.1f}); grey = 0, each scaled to its largest "
                  "weight", fontsize=8)
     return fig
 
 
-def plot_filters(components, path, n_show=100):
+def plot_filters(components, path, n_show=100, which=None):
     """Save :func:`figure_filters` to ``path``."""
-    _save(figure_filters(components, n_show), path)
+    _save(figure_filters(components, n_show, which), path)
 
 
 def figure_bars(cells, metric, title):
@@ -704,6 +710,10 @@ def render_report(results, artifacts, out_dir):
             lambda p: plot_samples(artifacts["samples"], p))),
         "fig2": ("fig2_filters.png", artifacts.get("filters") is not None and (
             lambda p: plot_filters(artifacts["filters"], p))),
+        "fig2_recommended": ("fig2_filters_recommended.png",
+                             artifacts.get("filters_recommended") is not None and (
+            lambda p: plot_filters(artifacts["filters_recommended"], p,
+                                   which="the recommended settings"))),
         "fig3": ("fig3_accuracy.png", lambda p: plot_bars(
             cells, p, "no_threshold",
             "Figure 3. Accuracy without threshold (%), per lab and training illumination")),

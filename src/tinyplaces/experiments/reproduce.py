@@ -228,7 +228,7 @@ def reproduce(*, cold=None, folder=None, out="report", quick=False, random_state
         from tinyplaces.experiments.protocol import settings_rows
 
         t0 = time.perf_counter()
-        results["settings_rows"], _ = settings_rows(
+        results["settings_rows"], rows_artifacts = settings_rows(
             tiny, labels, cells, {**RECOMMENDED, "n_iter": mode["n_iter"],
                                   "dbn_params": {**RECOMMENDED["dbn_params"], **on_device}},
             sequence_ids=np.asarray(index["sequence_id"]), paper=results,
@@ -283,6 +283,8 @@ def reproduce(*, cold=None, folder=None, out="report", quick=False, random_state
             C=settings["C"], threshold=settings["threshold"], random_state=random_state)
         results["timings"]["novelty_s"] = time.perf_counter() - t0
     report("Figure 1's sample frames")
+    if recommended:
+        artifacts["filters_recommended"] = rows_artifacts["filters"]
     artifacts["samples"] = _samples(index, tiny, labels)
     # one test run per lab for the figures on the robot (none without time order)
     artifacts["runs"] = pick_report_runs(results["table1"], artifacts["predictions"], index,
