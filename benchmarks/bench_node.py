@@ -13,7 +13,7 @@ rgb8. Reports, for each:
 - the end-to-end latency the camera side sees, publish to the posterior received, and
   how late the camera side sent its frames (behind the 30/s schedule: on a loaded
   machine it sends some in bursts, which the node's queue of one then drops);
-- whether the decisions equal ``PlaceRecognizer.predict(frames, temporal=True)`` on the
+- whether the decisions equal ``PlaceRecognizer.predict(frames, temporal=True, novelty=True)`` on the
   frames the node processed (all of them when none was dropped): the JPEG frames of the
   bag, or for ``Image`` the arrays the driver decoded them to (a full decode, whose tiny
   images may differ by a gray level from the JPEG fast path's).
@@ -97,9 +97,9 @@ def run_once(env, model, model_path, bag, folder, rate, raw):
         frames = [np.asarray(Image.open(io.BytesIO(read_frame_bytes(s, m))).convert("RGB"))
                   for s, m in zip(idx["source"][answered], idx["member"][answered],
                                   strict=True)]
-        want = model.predict(frames, temporal=True)
+        want = model.predict(frames, temporal=True, novelty=True)
     else:
-        want = model.predict(idx[answered], temporal=True)
+        want = model.predict(idx[answered], temporal=True, novelty=True)
     got = [drive["frames"][i]["decision"] for i in answered]
     return {
         "message": "sensor_msgs/Image rgb8" if raw else "sensor_msgs/CompressedImage JPEG",
