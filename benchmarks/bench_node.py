@@ -13,8 +13,8 @@ rgb8. Reports, for each:
 - the end-to-end latency the camera side sees, publish to the posterior received, and
   how late the camera side sent its frames (behind the 30/s schedule: on a loaded
   machine it sends some in bursts, which the node's queue of one then drops);
-- whether the decisions equal ``PlaceRecognizer.predict(frames, temporal=True, novelty=True)`` on the
-  frames the node processed (all of them when none was dropped): the JPEG frames of the
+- whether the decisions equal ``PlaceRecognizer.predict(frames, temporal=True,
+  novelty=True)`` on the frames the node processed (all of them when none was dropped): the JPEG frames of the
   bag, or for ``Image`` the arrays the driver decoded them to (a full decode, whose tiny
   images may differ by a gray level from the JPEG fast path's).
 
