@@ -14,9 +14,10 @@ rgb8. Reports, for each:
   how late the camera side sent its frames (behind the 30/s schedule: on a loaded
   machine it sends some in bursts, which the node's queue of one then drops);
 - whether the decisions equal ``PlaceRecognizer.predict(frames, temporal=True,
-  novelty=True)`` on the frames the node processed (all of them when none was dropped): the JPEG frames of the
-  bag, or for ``Image`` the arrays the driver decoded them to (a full decode, whose tiny
-  images may differ by a gray level from the JPEG fast path's).
+  novelty=True)`` on the frames the node processed (all of them when none was
+  dropped): the JPEG frames of the bag, or for ``Image`` the arrays the driver decoded
+  them to (a full decode, whose tiny images may differ by a gray level from the JPEG
+  fast path's).
 
 Writes JSON; asserts nothing about time. Needs ROS 1 (Debian's python3-rospy,
 python3-sensor-msgs, ros-core) and rosbags.
