@@ -15,6 +15,19 @@ _OPTS = {"cache": True, "nogil": True, "error_model": "numpy"}
 
 
 @njit(**_OPTS)
+def _in_front(P0, E, faces, x, y, c, sn):
+    """The faces (of ``faces``, in their order) not entirely behind the camera at
+    ``(x, y)`` looking along ``(c, sn)``: kept when either end is less than 5 cm behind
+    the camera."""
+    keep = np.empty(len(faces), np.bool_)
+    for i in range(len(faces)):
+        j = faces[i]
+        keep[i] = ((P0[j, 0] - x) * c + (P0[j, 1] - y) * sn > -0.05
+                   or (P0[j, 0] + E[j, 0] - x) * c + (P0[j, 1] + E[j, 1] - y) * sn > -0.05)
+    return faces[keep].astype(np.int64)
+
+
+@njit(**_OPTS)
 def raycast(P0, E, kind, zb, zt, cu0, cmin, cmax, vmax, length, opaque, walls, others,
             cbase, colh, x, y, c, sn, width, height, f, ch, d, H, Hz, grid_h, grid_w, fd, gox, goy,
             off_floor, off_ceil, off_top, n_layers, idx):
@@ -30,33 +43,13 @@ def raycast(P0, E, kind, zb, zt, cu0, cmin, cmax, vmax, length, opaque, walls, o
     fx32 = np.float32((x - gox) * fd)
     fy32 = np.float32((y - goy) * fd)
     # faces not entirely behind the camera
-    nw = 0
-    for j in walls:
-        if ((P0[j, 0] - x) * c + (P0[j, 1] - y) * sn > -0.05
-                or (P0[j, 0] + E[j, 0] - x) * c + (P0[j, 1] + E[j, 1] - y) * sn > -0.05):
-            nw += 1
-    wsel = np.empty(nw, np.int64)
-    nw = 0
-    for j in walls:
-        if ((P0[j, 0] - x) * c + (P0[j, 1] - y) * sn > -0.05
-                or (P0[j, 0] + E[j, 0] - x) * c + (P0[j, 1] + E[j, 1] - y) * sn > -0.05):
-            wsel[nw] = j
-            nw += 1
+    wsel = _in_front(P0, E, walls, x, y, c, sn)
+    nw = len(wsel)
     if nw == 0:  # every wall behind: columns see none (the reference fails on this)
         wsel = walls.copy()
         nw = len(walls)
-    no = 0
-    for j in others:
-        if ((P0[j, 0] - x) * c + (P0[j, 1] - y) * sn > -0.05
-                or (P0[j, 0] + E[j, 0] - x) * c + (P0[j, 1] + E[j, 1] - y) * sn > -0.05):
-            no += 1
-    osel = np.empty(no, np.int64)
-    no = 0
-    for j in others:
-        if ((P0[j, 0] - x) * c + (P0[j, 1] - y) * sn > -0.05
-                or (P0[j, 0] + E[j, 0] - x) * c + (P0[j, 1] + E[j, 1] - y) * sn > -0.05):
-            osel[no] = j
-            no += 1
+    osel = _in_front(P0, E, others, x, y, c, sn)
+    no = len(osel)
     k = min(n_layers, no)
     lt = np.empty(n_layers, np.float64)
     ls = np.empty(n_layers, np.float64)
