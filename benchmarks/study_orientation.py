@@ -260,8 +260,21 @@ def rff(P, kind="h1", n_features=1000, gamma=None, C=0.1, seed=0, **kw):
     return lambda key: (lambda X, Y: (phi(X) - phi(Y)) @ w)(*_pairs(P, key, kind))
 
 
+def library(P, seed=0, **kw):
+    """The library's OrientationMLP (its defaults but ``kw``), as
+    PlaceRecognizer(random_state=seed) fits it."""
+    from tinyplaces.recognition.novelty import OrientationMLP
+
+    net = OrientationMLP(random_state=seed, **kw).fit(P["T_fit"])
+    return lambda key: net.decision_function(P[f"T_{key}"])
+
+
 CANDIDATES = {
     "none": (none_, {}),
+    "OrientationMLP": (library, {}),
+    "OrientationMLP seed 1": (library, {"seed": 1}),
+    "OrientationMLP seed 2": (library, {"seed": 2}),
+    "OrientationMLP 1000 it": (library, {"max_iter": 1000}),
     "present": (present, {}),
     "linear h1 C=0.1": (linear, {}),
     "siamese h1 16": (siamese, {"hidden": 16}),
@@ -280,6 +293,10 @@ CANDIDATES = {
                                                     "alpha": 1e-4}),
     "siamese pixels 32 alpha 1e-4 1000 it": (siamese, {"kind": "pixels", "hidden": 32,
                                                        "alpha": 1e-4, "max_iter": 1000}),
+    "siamese tiny 16 alpha 1e-4": (siamese, {"kind": "tiny", "hidden": 16, "alpha": 1e-4}),
+    "siamese tiny 64 alpha 1e-4": (siamese, {"kind": "tiny", "hidden": 64, "alpha": 1e-4}),
+    "siamese tiny 32 alpha 1e-5": (siamese, {"kind": "tiny", "hidden": 32, "alpha": 1e-5}),
+    "siamese tiny 32 alpha 1e-2": (siamese, {"kind": "tiny", "hidden": 32, "alpha": 1e-2}),
     "linear tiny C=0.1": (linear, {"kind": "tiny"}),
     "sklearn MLP h1 64": (sk_mlp, {"hidden": 64}),
     "sklearn MLP h1 16": (sk_mlp, {"hidden": 16}),
@@ -310,6 +327,8 @@ def measure(P, name):
     row = {"candidate": name, "fit_s": fit_s, "score_ms_per_frame_batch": per_frame_ms,
            # pairs told apart (the frame scored more upright than its rotated copy)
            "pair_accuracy": {k: float((cols[k] < 0).mean()) for k in ("held", "test")},
+           # the training loss on the frames held out of it (chooses the settings)
+           "held_logloss": float(np.logaddexp(0, cols["held"]).mean()),
            "false_novel": {"all": float(novel_test.mean())}}
     for c in sorted(set(P["cond_test"].tolist())):
         row["false_novel"][c] = float(novel_test[P["cond_test"] == c].mean())

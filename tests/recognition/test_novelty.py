@@ -8,7 +8,7 @@ from tinyplaces.exceptions import InputError
 from tinyplaces.recognition.novelty import (
     STATISTICS,
     NoveltyDetector,
-    fit_orientation,
+    OrientationMLP,
     novelty_statistics,
 )
 
@@ -145,40 +145,83 @@ def upright_frames(n, seed=0):
                    1).astype(np.float32)
 
 
-def test_orientation_weights_minimise_the_penalised_logistic_loss():
-    X = upright_frames(200)
+def _by_hand(net, T):
+    """s(t) = a . tanh(W x + b) - a . tanh(W x' + b), x the standardised frame."""
+    T = np.asarray(T, dtype=np.float64).reshape(len(T), 24, 32)
+    x = (T - T.mean(axis=(1, 2), keepdims=True)) / T.std(axis=(1, 2), keepdims=True)
+    x_rot = x[:, ::-1, ::-1]
+    W, b, a = net.coef_hidden_, net.intercept_hidden_, net.coef_output_
+    return np.array([a @ np.tanh(W @ u.ravel() + b) - a @ np.tanh(W @ r.ravel() + b)
+                     for u, r in zip(x, x_rot, strict=True)])
+
+
+def test_orientation_network_scores_by_its_formula_and_is_antisymmetric():
+    from sklearn.metrics import roc_auc_score
+
+    X = upright_frames(300, seed=1)
+    net = OrientationMLP(hidden=8, random_state=0).fit(X[:200])
+    new, turned = X[200:], X[200:, ::-1, ::-1]
+    np.testing.assert_allclose(net.decision_function(new), _by_hand(net, new), rtol=1e-9,
+                               atol=1e-9)
+    s_new = novelty_statistics(new, whiten, DBN(hidden_layer_sizes=(4,), n_iter=1,
+                                                random_state=0).fit(whiten(X[:50].reshape(
+                                                    50, -1))), orientation=net)[:, -1]
+    np.testing.assert_allclose(s_new, net.decision_function(new))
+    np.testing.assert_allclose(net.decision_function(turned), -s_new, atol=1e-9)
+    assert roc_auc_score(np.r_[np.zeros(100), np.ones(100)],
+                         np.r_[s_new, net.decision_function(turned)]) > 0.99
+    # brightness and contrast tell nothing about up and down
+    np.testing.assert_allclose(net.decision_function(0.2 + 0.5 * new), s_new, atol=1e-6)
+
+
+def test_orientation_gradient_is_the_derivative_of_its_loss():
+    X = upright_frames(40, seed=2)
+    net = OrientationMLP(hidden=3, alpha=0.01)
+    A, B = net._inputs(X)
+    theta = np.random.default_rng(0).standard_normal(3 * 768 + 6) * 0.05
+    L, g = net._loss(theta, A, B)
+    W, b, a = theta[:3 * 768].reshape(3, 768), theta[3 * 768:3 * 769], theta[-3:]
+    s = (np.tanh(A @ W.T + b) - np.tanh(B @ W.T + b)) @ a
+    assert L == pytest.approx(np.mean(np.log1p(np.exp(s))) + 0.01 * (np.sum(W**2)
+                                                                       + np.sum(a**2)))
+    for i in (0, 500, 3 * 768 + 1, 3 * 768 + 4):         # a weight, a bias, an output
+        e = np.zeros_like(theta)
+        e[i] = 1e-6
+        fd = (net._loss(theta + e, A, B)[0] - net._loss(theta - e, A, B)[0]) / 2e-6
+        assert g[i] == pytest.approx(fd, rel=1e-4, abs=1e-9)
+
+
+def test_orientation_fit_is_a_minimum_of_its_loss():
+    X = upright_frames(60, seed=3)
+    net = OrientationMLP(hidden=4, alpha=0.01, max_iter=2000, random_state=0).fit(X)
+    theta = np.concatenate([net.coef_hidden_.ravel(), net.intercept_hidden_,
+                            net.coef_output_])
+    L, g = net._loss(theta, *net._inputs(X))
+    assert net.loss_ == pytest.approx(L)
+    assert np.abs(g).max() < 1e-4
+    assert L < np.log(2)                       # better than telling nothing (s = 0)
+
+
+def test_orientation_weights_of_an_older_model_score_the_linear_read_out():
+    """A model saved with the linear read-out holds its weights w: w . (h(v) - h(v'))."""
+    X = upright_frames(30, seed=4)
     model = DBN(hidden_layer_sizes=(12, 6), n_iter=3, random_state=0).fit(
-        whiten(X.reshape(200, -1)))
-    C = 0.5
-    w = fit_orientation(X, whiten, model, C=C)
-    # the pair differences by their formula, then the loss's gradient, by hand
+        whiten(X.reshape(30, -1)))
+    w = np.random.default_rng(5).standard_normal(12)
     l1 = model.layers_[0]
 
     def hidden(T):
         v = whiten(T.reshape(len(T), -1)) / l1.sigma_
         return 1 / (1 + np.exp(-(v @ l1.components_.T + l1.intercept_hidden_)))
 
-    D = hidden(X) - hidden(X[:, ::-1, ::-1].copy())           # (200, 12)
-    Z = np.concatenate([D, -D]).astype(np.float64)
-    y = np.r_[np.zeros(200), np.ones(200)]
-    p = 1 / (1 + np.exp(-(Z @ w)))
-    grad = w + C * Z.T @ (p - y)                  # d/dw of |w|^2 / 2 + C * log-loss
-    assert np.abs(grad).max() < 1e-3 * max(1.0, np.abs(C * Z.T @ y).max())
-    assert np.abs(w).max() > 0
+    want = (hidden(X) - hidden(X[:, ::-1, ::-1].copy())) @ w
+    got = novelty_statistics(X, whiten, model, orientation=w)[:, -1]
+    np.testing.assert_allclose(got, want, rtol=1e-4, atol=1e-5)
 
 
-def test_orientation_is_antisymmetric_and_tells_rotated_frames():
-    from sklearn.metrics import roc_auc_score
-
-    X = upright_frames(300, seed=1)
-    model = DBN(hidden_layer_sizes=(12, 6), n_iter=3, random_state=0).fit(
-        whiten(X.reshape(300, -1)))
-    w = fit_orientation(X[:200], whiten, model)
-    new, turned = X[200:], X[200:, ::-1, ::-1]
-    o_new = novelty_statistics(new, whiten, model, orientation=w)[:, -1]
-    o_turned = novelty_statistics(turned, whiten, model, orientation=w)[:, -1]
-    np.testing.assert_allclose(o_turned, -o_new, rtol=1e-4, atol=1e-6)
-    assert roc_auc_score(np.r_[np.zeros(100), np.ones(100)], np.r_[o_new, o_turned]) > 0.99
+def test_orientation_network_refuses_bad_settings():
+    with pytest.raises(ValueError, match="hidden"):
+        OrientationMLP(hidden=0).fit(upright_frames(5))
 
 
 def test_detector_of_fewer_statistics_scores_the_first_ones():

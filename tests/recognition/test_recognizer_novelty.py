@@ -7,7 +7,7 @@ from scipy.special import softmax
 from tinyplaces import PlaceRecognizer, load, save
 from tinyplaces.recognition import decide
 from tinyplaces.recognition.calibration import TemperatureScaling, held_out_blocks
-from tinyplaces.recognition.novelty import fit_orientation, novelty_statistics
+from tinyplaces.recognition.novelty import OrientationMLP, novelty_statistics
 
 SMALL = {"hidden_layer_sizes": (24, 12), "n_iter": 3, "random_state": 0,
          "whitening_params": {"epsilon": 0.1}}
@@ -192,7 +192,7 @@ def test_small_training_sets_cross_fit_the_novelty_cut():
         pipe[1:-1].fit(X.reshape(300, -1)[fold != k])
         part.pipeline_ = pipe
         dbn = pipe.named_steps["dbn"]
-        w = fit_orientation(X[fold != k], part._whiten, dbn)
+        w = OrientationMLP(random_state=0).fit(X[fold != k])
         S[fold == k] = novelty_statistics(X[fold == k], part._whiten, dbn, orientation=w)
     want = NoveltyDetector().fit(S)
     assert rec.novelty_threshold_ == pytest.approx(want.novelty_threshold_)
@@ -204,3 +204,59 @@ def test_small_training_sets_cross_fit_the_novelty_cut():
     rate, own_rate = rec.is_novel(new).mean(), own.predict(rec._novelty_statistics(new)).mean()
     assert rate <= 0.04, (rate, own_rate)
     assert own_rate > 2 * rate, (rate, own_rate)
+
+
+def lit_runs(n_per=200, seed=8):
+    """Two runs of frames lit from above (a bright ceiling band, a dark floor, a door
+    whose height varies), 6 * n_per frames."""
+    rng = np.random.default_rng(seed)
+    frames = []
+    for _ in range(6 * n_per):
+        t = np.full((24, 32), 0.45)
+        t[:5] = 0.85                                           # ceiling lights
+        t[19:] = 0.2                                           # floor
+        x, h = rng.integers(0, 24), rng.integers(8, 14)
+        t[19 - h:19, x:x + 8] = 0.6                            # a door standing on it
+        frames.append(t + 0.08 * rng.standard_normal((24, 32)))
+    return np.clip(np.stack(frames), 0, 1).astype(np.float32)
+
+
+@pytest.fixture(scope="module")
+def lit():
+    X = lit_runs()
+    return PlaceRecognizer(**SMALL).fit_features(X), X
+
+
+def test_upside_down_frames_are_novel_by_their_orientation(lit):
+    rec, X = lit
+    new = lit_runs(n_per=20, seed=9)
+    turned = new[:, ::-1, ::-1]
+    assert isinstance(rec.novelty_orientation_, OrientationMLP)
+    assert rec.is_novel(new).mean() <= 0.1                  # 1 %, of 120 frames
+    assert rec.is_novel(turned).mean() >= 0.99
+    S = rec._novelty_statistics(turned)
+    np.testing.assert_allclose(S[:, -1], -rec._novelty_statistics(new)[:, -1], atol=1e-9)
+    np.testing.assert_allclose(S[:, -1], rec.novelty_orientation_.decision_function(turned))
+    assert (rec.novelty_.explain(S) == "orientation").mean() > 0.9   # caught by it
+
+
+def test_orientation_network_is_saved_and_an_older_linear_one_still_scores(lit, tmp_path):
+    rec, X = lit
+    back = load(save(rec, tmp_path / "lit.safetensors"))
+    assert isinstance(back.novelty_orientation_, OrientationMLP)
+    np.testing.assert_array_equal(back.novelty_orientation_.coef_hidden_,
+                                  rec.novelty_orientation_.coef_hidden_)
+    np.testing.assert_allclose(back.novelty_score(X[:50]), rec.novelty_score(X[:50]))
+    # a model of the linear read-out (the weights of the first RBM's pair difference)
+    from sklearn.base import clone
+
+    old = clone(rec)
+    old.__dict__.update({k: v for k, v in rec.__dict__.items() if k.endswith("_")})
+    w = np.random.default_rng(0).standard_normal(SMALL["hidden_layer_sizes"][0])
+    old.novelty_orientation_ = w
+    dbn = old.pipeline_.named_steps["dbn"]
+    want = old.novelty_.score_samples(novelty_statistics(X[:50], old._whiten, dbn,
+                                                         orientation=w))
+    back = load(save(old, tmp_path / "old.safetensors"))
+    assert isinstance(back.novelty_orientation_, np.ndarray)
+    np.testing.assert_allclose(back.novelty_score(X[:50]), want, rtol=1e-6)

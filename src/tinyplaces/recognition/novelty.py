@@ -19,10 +19,10 @@ Per frame, from its tiny image ``t`` (24 x 32, values in [0, 1]) and its whitene
     roughness_x      log mean_ij (t[i, j+1] - t[i, j])^2 - log mean_ij (t[i, j+2] - t[i, j])^2
     roughness_y      the same along columns
     upright          (mean(top half) - mean(bottom half)) / std(t)
-    orientation      w . (h(v) - h(v')), h the first RBM's hidden probabilities: the
-                     log-odds of "the frame is upside down" of a logistic regression
-                     trained (:func:`fit_orientation`) to tell the training frames from
-                     their rotated copies (0 without one)
+    orientation      f(x) - f(x'), x the standardised tiny image, x' x rotated: the
+                     log-odds of "the frame is upside down" of a small network
+                     (:class:`OrientationMLP`) trained to tell the training frames
+                     from their rotated copies (0 without one)
 
 Roughness compares the detail at one pixel with the detail at two, whatever the contrast
 and the content: a sharp edge gives about log(1/2), a ramp (an edge blurred over several
@@ -54,19 +54,20 @@ out-of-distribution samples and adversarial attacks", NeurIPS 2018
 out-of-distribution detection", NeurIPS 2020 (:func:`energy_score`).
 """
 
-from numbers import Real
+from numbers import Integral, Real
 
 import numpy as np
 from scipy.special import expit, logsumexp
 from sklearn.base import BaseEstimator
+from sklearn.utils import check_random_state
 from sklearn.utils.validation import check_is_fitted
 
 from tinyplaces._validation import Interval, validate_parameter_constraints
 from tinyplaces.exceptions import InputError
 
-__all__ = ["DEFAULT_QUANTILE", "ORIENTATION_C", "STATISTICS", "ClassMahalanobis",
-           "NoveltyDetector", "energy_score", "fit_orientation", "novelty_statistics",
-           "rotated_frames"]
+__all__ = ["DEFAULT_QUANTILE", "ORIENTATION_ALPHA", "ORIENTATION_HIDDEN", "STATISTICS",
+           "ClassMahalanobis", "NoveltyDetector", "OrientationMLP", "energy_score",
+           "novelty_statistics", "rotated_frames"]
 
 # The share of training frames kept as normal; chosen on the development world and the
 # photographs' train split (see DEVELOPERS.md).
@@ -84,9 +85,10 @@ STATISTICS = {
     "orientation": "high",
 }
 
-# L2 penalty of the orientation regression (scikit-learn's C); chosen on the development
-# world (see DEVELOPERS.md).
-ORIENTATION_C = 0.1
+# Hidden units and L2 penalty of the orientation network (OrientationMLP); chosen on the
+# development world (see DEVELOPERS.md).
+ORIENTATION_HIDDEN = 32
+ORIENTATION_ALPHA = 1e-4
 
 # Floors: a uniform frame has zero variance and no detail, and its log contrast and
 # roughness must still be finite (it scores as novel on contrast).
@@ -129,36 +131,124 @@ def _orientation_pairs(flat, whiten, dbn, whitened=None):
     return H[:n] - H[n:], F
 
 
-def fit_orientation(tiny, whiten, dbn, C=ORIENTATION_C):
-    """Weights of the ``orientation`` statistic, learned from upright training frames.
+def _standardised(flat):
+    """Each frame less its mean, over its standard deviation (floored), (n, 768)."""
+    x = np.asarray(flat, dtype=np.float64)
+    mean = x.mean(axis=1, keepdims=True)
+    var = np.maximum(x.var(axis=1, keepdims=True), _VAR_FLOOR)
+    return (x - mean) / np.sqrt(var)
 
-    A logistic regression without intercept tells each frame ``x`` from its rotated copy
-    by ``P(x is upside down) = sigmoid(w . (h(x) - h(x')))``, ``x'`` the rotated ``x``
-    and ``h`` the first RBM's hidden probabilities of the whitened frame: trained on the
-    frames (label 0) and their rotated copies (label 1), whose pair differences are each
-    other's negatives. Self-supervised: no labels, the rotation makes them. The rooms'
-    up/down structure (floor below, ceiling lights above) is what it learns.
+
+class OrientationMLP(BaseEstimator):
+    """The log-odds that a frame is upside down, learned from upright frames alone.
+
+    A small network scores how "upside down" a frame looks, and a frame is compared with
+    its own rotated copy::
+
+        f(x) = a . tanh(W x + b)              x = (t - mean t) / std t   (768,)
+        s(t) = f(x) - f(x')                   x' = x rotated by 180 degrees
+
+    so that ``s(rot t) = -s(t)`` exactly: a frame and its rotation get opposite scores,
+    and ``sigmoid(s(t))`` is the probability that of the pair ``{t, rot t}`` it is ``t``
+    that is upside down. Fitted on upright frames only (self-supervised: the rotation
+    makes the other class) by minimising the penalised logistic loss
+
+        L = 1/n sum_i log(1 + exp(s(t_i))) + alpha (|W|^2 + |a|^2)
+
+    (each rotated copy, labelled "upside down", has the score ``-s(t_i)`` and the same
+    loss term: one sum covers both) with L-BFGS from a random start. The input is the
+    standardised tiny image, not the whitened one: whitening flattens the low spatial
+    frequencies (bright ceiling, dark floor) that tell up from down, and the
+    standardisation drops brightness and contrast, which tell nothing about it.
 
     Parameters
     ----------
-    tiny : ndarray of shape (n, 768) or (n, 24, 32)
-        Upright training frames, float in [0, 1].
-    whiten, dbn
-        As for :func:`novelty_statistics`.
-    C : float, default=ORIENTATION_C
-        Inverse L2 penalty (scikit-learn's ``C``).
+    hidden : int, default=ORIENTATION_HIDDEN
+        Hidden units ``k``.
+    alpha : float, default=ORIENTATION_ALPHA
+        L2 penalty of the weights (not of the hidden biases).
+    max_iter : int, default=300
+        L-BFGS iterations at most.
+    random_state : int, RandomState instance or None, default=None
+        The initial weights.
 
-    Returns
-    -------
-    ndarray of shape (n_hidden,), float64
+    Attributes
+    ----------
+    coef_hidden_ : ndarray of shape (hidden, 768)
+        ``W``.
+    intercept_hidden_ : ndarray of shape (hidden,)
+        ``b``.
+    coef_output_ : ndarray of shape (hidden,)
+        ``a``.
+    n_iter_ : int
+        L-BFGS iterations run.
+    loss_ : float
+        ``L`` at the end.
     """
-    from sklearn.linear_model import LogisticRegression
 
-    flat = np.asarray(tiny, dtype=np.float32).reshape(-1, 768)
-    D = _orientation_pairs(flat, whiten, dbn)[0].astype(np.float64)       # (n, n_hidden)
-    y = np.r_[np.zeros(len(D)), np.ones(len(D))]
-    model = LogisticRegression(C=C, fit_intercept=False, max_iter=1000)
-    return model.fit(np.concatenate([D, -D]), y).coef_[0].copy()
+    _parameter_constraints = {
+        "hidden": [Interval(Integral, 1, None, closed="left")],
+        "alpha": [Interval(Real, 0, None, closed="left")],
+        "max_iter": [Interval(Integral, 1, None, closed="left")],
+        "random_state": ["random_state"],
+    }
+
+    def __init__(self, hidden=ORIENTATION_HIDDEN, alpha=ORIENTATION_ALPHA, max_iter=300,
+                 random_state=None):
+        self.hidden = hidden
+        self.alpha = alpha
+        self.max_iter = max_iter
+        self.random_state = random_state
+
+    @staticmethod
+    def _inputs(tiny):
+        """Standardised frames and their rotated copies, two (n, 768) float64 arrays."""
+        flat = np.asarray(tiny, dtype=np.float32).reshape(-1, 768)
+        X = _standardised(flat)
+        return X, X.reshape(-1, 24, 32)[:, ::-1, ::-1].reshape(-1, 768)
+
+    def _loss(self, theta, X, Y):
+        """``L`` and its gradient with respect to ``theta = (W, b, a)`` flattened."""
+        k, d = self.hidden, X.shape[1]
+        W, b, a = theta[:k * d].reshape(k, d), theta[k * d:k * (d + 1)], theta[-k:]
+        A, B = np.tanh(X @ W.T + b), np.tanh(Y @ W.T + b)             # (n, k)
+        s = (A - B) @ a                                               # (n,)
+        L = np.logaddexp(0, s).mean() + self.alpha * (np.vdot(W, W) + a @ a)
+        g = expit(s) / len(X)                                         # dL/ds, (n,)
+        gA = np.outer(g, a) * (1 - A ** 2)                            # dL/d(W x + b)
+        gB = -np.outer(g, a) * (1 - B ** 2)                           # dL/d(W x' + b)
+        gW = gA.T @ X + gB.T @ Y + 2 * self.alpha * W
+        ga = (A - B).T @ g + 2 * self.alpha * a
+        return L, np.concatenate([gW.ravel(), gA.sum(0) + gB.sum(0), ga])
+
+    def fit(self, tiny, y=None):
+        """Fit on upright tiny images ``tiny`` (n, 768) or (n, 24, 32), float in [0, 1]."""
+        from scipy.optimize import minimize
+
+        validate_parameter_constraints(self._parameter_constraints, self.get_params(),
+                                       caller_name=type(self).__name__)
+        X, Y = self._inputs(tiny)
+        if len(X) == 0:
+            raise InputError("OrientationMLP needs at least one training frame; got none.")
+        k, d = self.hidden, X.shape[1]
+        rng = check_random_state(self.random_state)
+        theta = np.concatenate([rng.standard_normal(k * d) / np.sqrt(d), np.zeros(k),
+                                rng.standard_normal(k) / np.sqrt(k)])
+        res = minimize(self._loss, theta, args=(X, Y), jac=True, method="L-BFGS-B",
+                       options={"maxiter": self.max_iter})
+        self.coef_hidden_ = res.x[:k * d].reshape(k, d).copy()
+        self.intercept_hidden_ = res.x[k * d:k * (d + 1)].copy()
+        self.coef_output_ = res.x[-k:].copy()
+        self.n_iter_, self.loss_ = int(res.nit), float(res.fun)
+        return self
+
+    def decision_function(self, tiny):
+        """``s(t)`` of each frame: the log-odds that it is the upside-down one of the
+        pair {t, rot t}; shape (n,)."""
+        check_is_fitted(self, "coef_output_")
+        X, Y = self._inputs(tiny)
+        W, b = self.coef_hidden_, self.intercept_hidden_
+        return (np.tanh(X @ W.T + b) - np.tanh(Y @ W.T + b)) @ self.coef_output_
 
 
 def novelty_statistics(tiny, whiten, dbn, whitened=None, orientation=None):
@@ -175,8 +265,11 @@ def novelty_statistics(tiny, whiten, dbn, whitened=None, orientation=None):
     whitened : ndarray of shape (n, 768) or (2n, 768), or None
         What the caller has whitened already: ``whiten(tiny)``, or ``whiten`` of the
         frames followed by their :func:`rotated_frames` (saves the products).
-    orientation : ndarray of shape (n_hidden,) or None
-        The weights of :func:`fit_orientation`; None: the ``orientation`` column is 0.
+    orientation : OrientationMLP, ndarray of shape (n_hidden,), or None
+        The fitted orientation network (its :meth:`OrientationMLP.decision_function`);
+        an array: the weights ``w`` of the linear read-out of models saved before it,
+        ``w . (h(v) - h(v'))``, h the first RBM's hidden probabilities; None: the
+        ``orientation`` column is 0.
 
     Returns
     -------
@@ -186,7 +279,12 @@ def novelty_statistics(tiny, whiten, dbn, whitened=None, orientation=None):
     n = len(flat)
     D, F = _orientation_pairs(flat, whiten, dbn, whitened)
     f1, upside = F[:n], F[:n] - F[n:]
-    orient = np.zeros(n) if orientation is None else D.astype(np.float64) @ orientation
+    if orientation is None:
+        orient = np.zeros(n)
+    elif isinstance(orientation, np.ndarray):
+        orient = D.astype(np.float64) @ orientation
+    else:
+        orient = orientation.decision_function(flat)
     # the frame's own statistics, in few calls (a robot classifies one frame at a time)
     x = flat.astype(np.float64)
     mean = x.sum(axis=1) / 768

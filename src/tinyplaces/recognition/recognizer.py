@@ -51,7 +51,7 @@ from tinyplaces.recognition.novelty import (
     DEFAULT_QUANTILE,
     STATISTICS,
     NoveltyDetector,
-    fit_orientation,
+    OrientationMLP,
     novelty_statistics,
     rotated_frames,
 )
@@ -282,10 +282,12 @@ class PlaceRecognizer(ClassifierMixin, TransformerMixin, BaseEstimator):
         (epoch 0: before fine-tuning) and ``best_epoch``, the epoch kept.
     novelty_whitening_ : ZCAWhitening
         With ``features="cnn"`` only: the novelty model's own whitening.
-    novelty_orientation_ : ndarray of shape (n_hidden_1,)
-        The weights of the novelty model's upside-down regression
-        (:func:`~tinyplaces.recognition.novelty.fit_orientation`, on the frames the
-        novelty model's DBN learned). A model saved before it existed has none.
+    novelty_orientation_ : OrientationMLP
+        The novelty model's upside-down network
+        (:class:`~tinyplaces.recognition.novelty.OrientationMLP`, on the frames the
+        novelty model's DBN learned). A model saved with the linear read-out before it
+        holds that read-out's weights, ndarray of shape (n_hidden_1,), and scores with
+        them; a model saved before either has none (its detector reads 7 statistics).
     n_iter_ : int or ndarray of shape (1,)
         Iterations the classifier's solver ran (its ``n_iter_``; bounded by
         ``max_iter``). The DBN's epochs are ``n_iter``.
@@ -708,8 +710,7 @@ class PlaceRecognizer(ClassifierMixin, TransformerMixin, BaseEstimator):
                    else self.whitening_params)).fit(T)
         if "dbn" not in self.pipeline_.named_steps:
             self.novelty_dbn_ = self._make_dbn().fit(self._novelty_whiten(T))
-        self.novelty_orientation_ = fit_orientation(T, self._novelty_whiten,
-                                                    self._novelty_dbn())
+        self.novelty_orientation_ = OrientationMLP(random_state=self.random_state).fit(T)
 
     def _novelty_whiten(self, T):
         if "whiten" in self.pipeline_.named_steps:
