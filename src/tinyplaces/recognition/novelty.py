@@ -246,9 +246,17 @@ class OrientationMLP(BaseEstimator):
         """``s(t)`` of each frame: the log-odds that it is the upside-down one of the
         pair {t, rot t}; shape (n,)."""
         check_is_fitted(self, "coef_output_")
-        X, Y = self._inputs(tiny)
-        W, b = self.coef_hidden_, self.intercept_hidden_
-        return (np.tanh(X @ W.T + b) - np.tanh(Y @ W.T + b)) @ self.coef_output_
+        flat = np.asarray(tiny, dtype=np.float32).reshape(-1, 768)
+        # W x' = (W rotated) x: one product with both, computed once and kept
+        cache = getattr(self, "_both", None)
+        if cache is None or cache[0] is not self.coef_hidden_:
+            W = self.coef_hidden_
+            both = np.concatenate([W, W.reshape(-1, 24, 32)[:, ::-1, ::-1].reshape(len(W), -1)])
+            cache = self._both = (W, np.ascontiguousarray(both.T),
+                                  np.r_[self.intercept_hidden_, self.intercept_hidden_],
+                                  np.r_[self.coef_output_, -self.coef_output_])
+        _, WW, bb, aa = cache
+        return np.tanh(_standardised(flat) @ WW + bb) @ aa
 
 
 def novelty_statistics(tiny, whiten, dbn, whitened=None, orientation=None):
