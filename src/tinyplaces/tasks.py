@@ -50,15 +50,16 @@ def _training_split(path):
 def train_model(data, model_path, *, labs=None, parts=None, sequences=None, conditions=None,
                 features="dbn", head="softmax", hidden_layer_sizes=(512, 128), n_iter=100,
                 C=None, cnn_params=None, max_frames=None, backend="numpy", device="cpu",
-                calibration="none", fine_tune=False, random_state=0, cache=None, topic=None,
-                labels=None):
+                calibration="none", fine_tune=False, augment="flip", random_state=0,
+                cache=None, topic=None, labels=None):
     """Fit a PlaceRecognizer on a data set (its ``train/`` if it has one) and save it.
 
     ``topic`` and ``labels`` apply to ROS bags (:func:`tinyplaces.datasets.load_rosbag`).
     ``features`` and ``cnn_params`` are the recognizer's (``"cnn"``: a TinyCNN, its
     ``device`` set from ``device``); ``device`` is the DBN's otherwise (with the
     recommended layer settings, ``recognizer.default_dbn_params``). ``fine_tune``: the
-    recognizer's (back-propagation through the DBN and the softmax).
+    recognizer's (back-propagation through the DBN and the softmax); ``augment``: the
+    recognizer's (``"flip"``: mirror images join the training frames).
 
     Returns a dict: model path, frames used, rooms, training accuracy, seconds.
     """
@@ -90,7 +91,7 @@ def train_model(data, model_path, *, labs=None, parts=None, sequences=None, cond
                           hidden_layer_sizes=tuple(hidden_layer_sizes),
                           n_iter=n_iter, C=C, backend=backend, dbn_params=dbn_params,
                           cnn_params=cnn_params, calibration=calibration,
-                          fine_tune=fine_tune, random_state=random_state)
+                          fine_tune=fine_tune, augment=augment, random_state=random_state)
     rec.fit(tiny[rows], labels[rows], lengths=run_lengths(seq))
     if len(rows) < len(index) and head == "softmax":
         # the filter runs at every frame: count its transitions between consecutive frames

@@ -56,6 +56,10 @@ def train(
         "--fine-tune", help="Fine-tune the DBN and the softmax together by "
         "back-propagation, stopping early on blocks of the training runs held out of "
         "training (features dbn, head softmax).")] = False,
+    augment: Annotated[str, typer.Option(
+        "--augment", help="flip: the whitening, the DBN and the classifier learn from "
+                          "each frame and its mirror image (the default); none: the "
+                          "frames as they are (the paper's).")] = "flip",
     seed: Annotated[int, typer.Option("--seed", help="Random seed.")] = 0,
 ):
     """Train a place recognizer on DATA and save it to MODEL."""
@@ -63,6 +67,8 @@ def train(
 
     if calibration not in ("none", "temperature"):
         raise InputError(f"--calibration must be none or temperature; got {calibration!r}.")
+    if augment not in ("flip", "none"):
+        raise InputError(f"--augment must be flip or none; got {augment!r}.")
     if backend not in ("numpy", "torch"):
         raise InputError(f"--backend must be numpy or torch; got {backend!r}.")
     if features not in ("dbn", "pixels", "cnn"):
@@ -89,7 +95,7 @@ def train(
                        cnn_params=None if epochs is None else {"n_epochs": epochs},
                        n_iter=n_iter, C=c, max_frames=max_frames, backend=backend,
                        device=device, calibration=calibration, fine_tune=fine_tune,
-                       random_state=seed,
+                       augment=augment, random_state=seed,
                        topic=topic, labels=labels)
     typer.echo(f"saved {info['model']}: {info['n_frames']} frames, rooms "
                f"{', '.join(map(str, info['rooms']))}, training accuracy "

@@ -103,7 +103,8 @@ def run_openset(tiny, labels, cells, *, rooms=None, hidden_layer_sizes=(256, 128
         rec = PlaceRecognizer(hidden_layer_sizes=hidden_layer_sizes, n_iter=n_iter,
                               batch_size=batch_size, dbn_params=dbn_params,
                               backend=backend, whitening_params=whitening_params, C=C,
-                              max_iter=max_iter, random_state=random_state, **extra)
+                              max_iter=max_iter, augment="none", random_state=random_state,
+                              **extra)
         rec.fit_features(tiny[rows])
         F = rec.transform(tiny)                                   # (n, 128)
         score = rec.novelty_score(tiny)                           # (n,)

@@ -279,7 +279,7 @@ def run_protocol(tiny, labels, cells, *, sequence_ids=None, temporal=True,
     rec = PlaceRecognizer(hidden_layer_sizes=hidden_layer_sizes, n_iter=n_iter,
                           batch_size=batch_size, dbn_params=dbn_params, backend=backend,
                           whitening_params=whitening_params, C=C, max_iter=max_iter,
-                          threshold=threshold,
+                          threshold=threshold, augment="none",   # the paper's frames
                           random_state=random_state)
     rec.fit_features(tiny[train_rows])
     timings["dbn_fit_s"] = time.perf_counter() - t0

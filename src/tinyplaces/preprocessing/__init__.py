@@ -14,6 +14,7 @@ from tinyplaces.preprocessing.tiny import (
     WIDTH,
     area_weights,
     crop_box,
+    mirror_images,
     tiny_frame,
     tiny_from_array,
     tiny_image,
@@ -23,5 +24,5 @@ from tinyplaces.preprocessing.tinyimages import TinyImages
 from tinyplaces.preprocessing.whitening import ZCAWhitening
 
 __all__ = ["HEIGHT", "WIDTH", "TinyImages", "TinyStore", "ZCAWhitening", "area_weights",
-           "crop_box", "open_store", "tiny_frame", "tiny_from_array", "tiny_image",
+           "crop_box", "mirror_images", "open_store", "tiny_frame", "tiny_from_array", "tiny_image",
            "tiny_images", "tinyfy"]

@@ -64,10 +64,27 @@ except ImportError:  # pragma: no cover - depends on the environment
     _simplejpeg = None
 
 __all__ = ["HEIGHT", "WIDTH", "area_weights", "crop_box", "frame_image", "gray_levels",
-           "jpeg_scale", "tiny_frame", "tiny_from_array", "tiny_image", "tiny_images"]
+           "jpeg_scale", "mirror_images", "tiny_frame", "tiny_from_array", "tiny_image",
+           "tiny_images"]
 
 HEIGHT, WIDTH = 24, 32
 ASPECT = WIDTH / HEIGHT  # 4:3
+
+
+def mirror_images(tiny):
+    """Flat tiny images mirrored left to right, (n, 768) float32.
+
+    The view of the same room from the mirrored pose: PlaceRecognizer's ``augment="flip"``
+    learns from each training frame and its mirror image.
+
+    Parameters
+    ----------
+    tiny : array-like of shape (n, 768)
+        Flat tiny images (rows of 24 x 32 pixels, row-major).
+    """
+    T = np.asarray(tiny, dtype=np.float32)
+    return np.ascontiguousarray(T.reshape(len(T), HEIGHT, WIDTH)[:, :, ::-1]).reshape(
+        len(T), HEIGHT * WIDTH)
 
 
 @functools.lru_cache(maxsize=256)

@@ -279,7 +279,7 @@ def head_logits(head, F):
     return np.column_stack([np.zeros(len(z)), z[:, 0]]) if z.shape[1] == 1 else z
 
 
-def fit_with_temperature(head, F, y, lengths):
+def fit_with_temperature(head, F, y, lengths, mirrored=None):
     """Fit ``head`` on the frames kept by :func:`held_out_blocks` and one temperature on
     the held-out blocks (frames of rooms the kept part lacks stay in training, so that
     the head knows every room).
@@ -292,6 +292,10 @@ def fit_with_temperature(head, F, y, lengths):
     y : ndarray of shape (n,)
     lengths : array-like of int
         Sequence lengths of the frames (ones for photographs without time order).
+    mirrored : ndarray of shape (n, d) or None
+        Features of the frames' mirror images (``PlaceRecognizer(augment="flip")``): the
+        head learns those of the kept frames too; the temperature sees the held-out
+        frames only.
 
     Returns
     -------
@@ -301,7 +305,10 @@ def fit_with_temperature(head, F, y, lengths):
     """
     held, kept = held_out_blocks(lengths)
     held &= np.isin(y, y[kept])
-    head.fit(F[~held], y[~held])
+    if mirrored is None:
+        head.fit(F[~held], y[~held])
+    else:
+        head.fit(np.concatenate([F[~held], mirrored[~held]]), np.tile(y[~held], 2))
     if not held.any():
         return head, 1.0
     ts = TemperatureScaling().fit(head_logits(head, F[held]),

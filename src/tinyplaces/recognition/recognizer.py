@@ -76,7 +76,11 @@ DEFAULT_TINY = {"n_jobs": -1}
 #   (median spread 2 px against 11.5 px for random filters; either alone leaves them
 #   image-wide: the data are nearly rotation-symmetric once whitened, and L1 plus sparse
 #   units break that symmetry towards local parts);
-# - 512 first-layer units: +2.6 points over 256 on the development world.
+# - 512 first-layer units: +2.6 points over 256 on the development world;
+# - every training frame also mirrored left to right (augment="flip"), for the whitening,
+#   the DBN and the classifier: a room seen from the mirrored pose is the same room
+#   (benchmarks/study_flip.py: +1.5 to +3.7 points on the photographs over three seeds,
+#   and on the development world; the same flips lower the pixel softmax).
 DEFAULT_WHITENING = {"epsilon": 0.001, "unit_variance": True}  # whitening_params=None
 # dbn_params=None: the first layer's settings below, the DBN's defaults above it
 _RECOMMENDED_FIRST_LAYER = {"learning_rate": 0.01, "sparsity_target": 0.05,
@@ -88,6 +92,7 @@ RECOMMENDED = {
     "batch_size": 100,
     "whitening_params": DEFAULT_WHITENING,
     "dbn_params": DEFAULT_DBN,
+    "augment": "flip",
 }
 
 # The paper's settings exactly (its section 5): 768-256-128, 100 epochs, batch 100,
@@ -103,6 +108,7 @@ PAPER = {
     "whitening_params": {"epsilon": 0.01, "unit_variance": False},
     "dbn_params": {"layer_params": [{"learning_rate": 0.002, "weight_decay": 0.0002},
                                     {"learning_rate": 0.002, "weight_decay": 0.0002}]},
+    "augment": "none",
 }
 
 
@@ -214,6 +220,14 @@ class PlaceRecognizer(ClassifierMixin, TransformerMixin, BaseEstimator):
         the small epsilon the recommended DBN needs (see ``RECOMMENDED``). The paper's
         settings (``PAPER``) use ``{"epsilon": 0.01}``, a stronger regularisation that
         leaves the data at about 0.35 standard deviation on the simulated world.
+    augment : {"flip", "none"}, default="flip"
+        ``"flip"``: the whitening, the DBN and the classifier learn from every training
+        frame and its mirror image (left to right; :func:`tinyplaces.preprocessing.mirror_images`),
+        the temporal filter, the novelty model's cut and the held-out blocks of the
+        temperature and of fine-tuning from the frames as they are. Prediction is
+        unchanged (one pass per frame). ``"none"``: the frames as they are (the paper's,
+        ``PAPER``). With ``features="cnn"`` the network augments its own way
+        (``cnn_params``: flips and shifts) and this does not apply.
     C : float or None, default=None
         Inverse L2 penalty of the classifier (on standardised features); None takes the
         head's default, 0.01 for softmax and 0.001 for the SVM (``DEFAULT_C``; the two
@@ -326,6 +340,7 @@ class PlaceRecognizer(ClassifierMixin, TransformerMixin, BaseEstimator):
         "backend": [StrOptions({"numpy", "torch"})],
         "tiny_params": [dict, None],
         "whitening_params": [dict, None],
+        "augment": [StrOptions({"flip", "none"})],
         "C": [Interval(Real, 0, None, closed="neither"), None],
         "max_iter": [Interval(Integral, 1, None, closed="left")],
         "fine_tune": ["boolean"],
@@ -342,8 +357,8 @@ class PlaceRecognizer(ClassifierMixin, TransformerMixin, BaseEstimator):
 
     def __init__(self, head="softmax", features="dbn", hidden_layer_sizes=(512, 128),
                  n_iter=100, batch_size=100, dbn_params=None, cnn_params=None,
-                 backend="numpy", tiny_params=None, whitening_params=None, C=None,
-                 max_iter=1000, fine_tune=False, fine_tune_params=None,
+                 backend="numpy", tiny_params=None, whitening_params=None, augment="flip",
+                 C=None, max_iter=1000, fine_tune=False, fine_tune_params=None,
                  threshold=DEFAULT_THRESHOLD, unknown_label="unknown",
                  temporal_smoothing=1.0, calibration="none",
                  novelty_quantile=DEFAULT_QUANTILE, novelty_label="novel",
@@ -358,6 +373,7 @@ class PlaceRecognizer(ClassifierMixin, TransformerMixin, BaseEstimator):
         self.backend = backend
         self.tiny_params = tiny_params
         self.whitening_params = whitening_params
+        self.augment = augment
         self.C = C
         self.max_iter = max_iter
         self.fine_tune = fine_tune
@@ -485,12 +501,30 @@ class PlaceRecognizer(ClassifierMixin, TransformerMixin, BaseEstimator):
         """Fit the feature steps of ``pipe`` (after its tiny-image step) and the novelty
         model's density on tiny images ``T``; ``pipe`` becomes ``pipeline_``."""
         if len(pipe) > 2:                        # whitening (, DBN), scaling; not the CNN
-            pipe[1:-1].fit(T)
+            pipe[1:-1].fit(self._with_mirrors(T))
         self.pipeline_ = pipe
         if self.features != "cnn":
             self._whitening32()   # computed once here, so that predicting changes nothing
         if T.shape[1] == 768:
             self._fit_density(T)
+
+    def _augments(self, T):
+        """Whether the feature steps and the classifier learn from mirror images too."""
+        return self.augment == "flip" and self.features != "cnn" and T.shape[1] == 768
+
+    def _with_mirrors(self, T):
+        """Tiny images ``T`` (n, 768) followed by their mirror images (2n, 768) when
+        :meth:`_augments`, else ``T``."""
+        from tinyplaces.preprocessing import mirror_images
+
+        return np.concatenate([T, mirror_images(T)]) if self._augments(T) else T
+
+    def _mirror_features(self, tiny):
+        """Features of the mirror images of ``tiny`` (n, d) when :meth:`_augments`,
+        else None."""
+        from tinyplaces.preprocessing import mirror_images
+
+        return self._features(mirror_images(tiny)) if self._augments(tiny) else None
 
     def _cross_fitted_statistics(self, X, tiny):
         """Novelty statistics of every frame under an alphabet learned without its fold
@@ -552,14 +586,19 @@ class PlaceRecognizer(ClassifierMixin, TransformerMixin, BaseEstimator):
         if y.shape != (F.shape[0],):
             raise InputError(f"y must hold one label per image: got {y.size} labels for "
                              f"{F.shape[0]} images.")
+        Fm = self._mirror_features(tiny)       # (n, d) with augment="flip", else None
         if self.fine_tune:
-            head, self.temperature_ = self._fit_fine_tuned(tiny, F, y, _lengths_of(X, lengths))
+            head, self.temperature_ = self._fit_fine_tuned(tiny, F, y, _lengths_of(X, lengths),
+                                                           Fm)
         elif self.features == "cnn":  # held-out tails for early stopping need the runs
             head, self.temperature_ = self._make_head().fit(
                 F, y, lengths=_lengths_of(X, lengths)), 1.0
         elif self.calibration == "temperature" and self.head == "softmax":
             head, self.temperature_ = fit_with_temperature(
-                self._make_head(), F, y, check_lengths(_lengths_of(X, lengths), len(y)))
+                self._make_head(), F, y, check_lengths(_lengths_of(X, lengths), len(y)), Fm)
+        elif Fm is not None:
+            head, self.temperature_ = self._make_head().fit(np.concatenate([F, Fm]),
+                                                            np.tile(y, 2)), 1.0
         else:
             head, self.temperature_ = self._make_head().fit(F, y), 1.0
         self.pipeline_.steps[-1] = ("head", head)
@@ -574,12 +613,14 @@ class PlaceRecognizer(ClassifierMixin, TransformerMixin, BaseEstimator):
             del self.hmm_
         return self
 
-    def _fit_fine_tuned(self, tiny, F, y, lengths):
+    def _fit_fine_tuned(self, tiny, F, y, lengths, Fm=None):
         """The head fitted on the frames kept by ``held_out_blocks``, then DBN and head
         fine-tuned together on them (:func:`~tinyplaces.recognition.finetune.fine_tune`),
         stopping on the held-out blocks; the generative DBN becomes ``novelty_dbn_``.
         With ``calibration="temperature"`` the temperature is fitted on the same held-out
-        blocks. Returns the tuned head and the temperature."""
+        blocks. With the mirror images' features ``Fm`` (``augment="flip"``) each frame's
+        mirror image joins it: in training for the kept frames, in the stopping criterion
+        for the held-out ones. Returns the tuned head and the temperature."""
         from tinyplaces.recognition.calibration import TemperatureScaling, head_logits
         from tinyplaces.recognition.finetune import fine_tune
 
@@ -588,10 +629,16 @@ class PlaceRecognizer(ClassifierMixin, TransformerMixin, BaseEstimator):
         if not held.any():
             raise InputError(f"fine_tune=True needs frames held out of training to stop "
                              f"on; none could be held out of {len(y)} frames.")
-        head = self._make_head().fit(F[~held], y[~held])
+        V, Fa, ya, helda = self._whiten(tiny), F, y, held         # V: (n, 768)
+        if Fm is not None:
+            from tinyplaces.preprocessing import mirror_images
+
+            V = np.concatenate([V, self._whiten(mirror_images(tiny))])
+            Fa, ya, helda = np.concatenate([F, Fm]), np.tile(y, 2), np.tile(held, 2)
+        head = self._make_head().fit(Fa[~helda], ya[~helda])
         steps = self.pipeline_.named_steps
         dbn, head, self.fine_tune_history_ = fine_tune(
-            steps["dbn"], steps["scale"], head, self._whiten(tiny), y, held, C=head.C,
+            steps["dbn"], steps["scale"], head, V, ya, helda, C=head.C,
             random_state=self.random_state,
             **{**DEFAULT_FINE_TUNE, **(self.fine_tune_params or {})})
         self.novelty_dbn_ = steps["dbn"]   # the novelty model's density stays generative
