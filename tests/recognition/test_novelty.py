@@ -9,6 +9,7 @@ from tinyplaces.recognition.novelty import (
     STATISTICS,
     NoveltyDetector,
     OrientationMLP,
+    _standardised,
     novelty_statistics,
 )
 
@@ -177,18 +178,20 @@ def test_orientation_network_scores_by_its_formula_and_is_antisymmetric():
 def test_orientation_gradient_is_the_derivative_of_its_loss():
     X = upright_frames(40, seed=2)
     net = OrientationMLP(hidden=3, alpha=0.01)
-    A, B = net._inputs(X)
+    A = _standardised(X.reshape(40, -1)).astype(np.float32)
+    B = A[:, ::-1].astype(np.float64)                        # the rotated frames
     theta = np.random.default_rng(0).standard_normal(3 * 768 + 6) * 0.05
-    L, g = net._loss(theta, A, B)
+    L, g = net._loss(theta, A)
     W, b, a = theta[:3 * 768].reshape(3, 768), theta[3 * 768:3 * 769], theta[-3:]
-    s = (np.tanh(A @ W.T + b) - np.tanh(B @ W.T + b)) @ a
+    s = (np.tanh(A.astype(np.float64) @ W.T + b) - np.tanh(B @ W.T + b)) @ a
     assert L == pytest.approx(np.mean(np.log1p(np.exp(s))) + 0.01 * (np.sum(W**2)
-                                                                       + np.sum(a**2)))
+                                                                       + np.sum(a**2)),
+                              rel=1e-6)                   # float32 products
     for i in (0, 500, 3 * 768 + 1, 3 * 768 + 4):         # a weight, a bias, an output
         e = np.zeros_like(theta)
-        e[i] = 1e-6
-        fd = (net._loss(theta + e, A, B)[0] - net._loss(theta - e, A, B)[0]) / 2e-6
-        assert g[i] == pytest.approx(fd, rel=1e-4, abs=1e-9)
+        e[i] = 1e-3
+        fd = (net._loss(theta + e, A)[0] - net._loss(theta - e, A)[0]) / 2e-3
+        assert g[i] == pytest.approx(fd, rel=1e-3, abs=1e-6)
 
 
 def test_orientation_fit_is_a_minimum_of_its_loss():
@@ -196,10 +199,18 @@ def test_orientation_fit_is_a_minimum_of_its_loss():
     net = OrientationMLP(hidden=4, alpha=0.01, max_iter=2000, random_state=0).fit(X)
     theta = np.concatenate([net.coef_hidden_.ravel(), net.intercept_hidden_,
                             net.coef_output_])
-    L, g = net._loss(theta, *net._inputs(X))
+    L, g = net._loss(theta, _standardised(X.reshape(60, -1)).astype(np.float32))
     assert net.loss_ == pytest.approx(L)
-    assert np.abs(g).max() < 1e-4
+    assert np.abs(g).max() < 1e-3
     assert L < np.log(2)                       # better than telling nothing (s = 0)
+
+
+def test_orientation_fits_on_at_most_max_frames_evenly_spaced():
+    X = upright_frames(90, seed=4)
+    few = OrientationMLP(hidden=3, max_frames=30, random_state=0).fit(X)
+    ref = OrientationMLP(hidden=3, random_state=0).fit(X[np.linspace(0, 89, 30).round()
+                                                          .astype(int)])
+    np.testing.assert_array_equal(few.coef_hidden_, ref.coef_hidden_)
 
 
 def test_orientation_weights_of_an_older_model_score_the_linear_read_out():

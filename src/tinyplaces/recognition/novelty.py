@@ -61,6 +61,7 @@ from scipy.special import expit, logsumexp
 from sklearn.base import BaseEstimator
 from sklearn.utils import check_random_state
 from sklearn.utils.validation import check_is_fitted
+from threadpoolctl import threadpool_limits
 
 from tinyplaces._validation import Interval, validate_parameter_constraints
 from tinyplaces.exceptions import InputError
@@ -131,6 +132,11 @@ def _orientation_pairs(flat, whiten, dbn, whitened=None):
     return H[:n] - H[n:], F
 
 
+def _rot(M):
+    """Rows of 768 (24 x 32 images) rotated by 180 degrees: the reversed rows."""
+    return M[:, ::-1]
+
+
 def _standardised(flat):
     """Each frame less its mean, over its standard deviation (floored), (n, 768)."""
     x = np.asarray(flat, dtype=np.float64)
@@ -169,6 +175,9 @@ class OrientationMLP(BaseEstimator):
         L2 penalty of the weights (not of the hidden biases).
     max_iter : int, default=300
         L-BFGS iterations at most.
+    max_frames : int or None, default=None
+        Fit on at most this many frames, evenly spaced (adjacent frames of a run are
+        near-duplicates; the fit's cost grows with the frames); None: all.
     random_state : int, RandomState instance or None, default=None
         The initial weights.
 
@@ -190,36 +199,36 @@ class OrientationMLP(BaseEstimator):
         "hidden": [Interval(Integral, 1, None, closed="left")],
         "alpha": [Interval(Real, 0, None, closed="left")],
         "max_iter": [Interval(Integral, 1, None, closed="left")],
+        "max_frames": [Interval(Integral, 1, None, closed="left"), None],
         "random_state": ["random_state"],
     }
 
     def __init__(self, hidden=ORIENTATION_HIDDEN, alpha=ORIENTATION_ALPHA, max_iter=300,
-                 random_state=None):
+                 max_frames=None, random_state=None):
         self.hidden = hidden
         self.alpha = alpha
         self.max_iter = max_iter
+        self.max_frames = max_frames
         self.random_state = random_state
 
-    @staticmethod
-    def _inputs(tiny):
-        """Standardised frames and their rotated copies, two (n, 768) float64 arrays."""
-        flat = np.asarray(tiny, dtype=np.float32).reshape(-1, 768)
-        X = _standardised(flat)
-        return X, X.reshape(-1, 24, 32)[:, ::-1, ::-1].reshape(-1, 768)
-
-    def _loss(self, theta, X, Y):
-        """``L`` and its gradient with respect to ``theta = (W, b, a)`` flattened."""
+    def _loss(self, theta, X):
+        """``L`` and its gradient with respect to ``theta = (W, b, a)`` flattened; ``X``
+        the standardised frames, (n, 768) float32. ``W x'`` is ``(rot W) x``, so that
+        each pass is one product of ``X`` with ``[W; rot W]`` and one of the gradients
+        ``[dA; dB]`` with ``X`` (float32 products, float64 sums)."""
         k, d = self.hidden, X.shape[1]
         W, b, a = theta[:k * d].reshape(k, d), theta[k * d:k * (d + 1)], theta[-k:]
-        A, B = np.tanh(X @ W.T + b), np.tanh(Y @ W.T + b)             # (n, k)
+        Z = X @ np.concatenate([W, _rot(W)]).T.astype(np.float32)    # (n, 2k)
+        AB = np.tanh(Z.astype(np.float64) + np.r_[b, b])
+        A, B = AB[:, :k], AB[:, k:]
         s = (A - B) @ a                                               # (n,)
         L = np.logaddexp(0, s).mean() + self.alpha * (np.vdot(W, W) + a @ a)
         g = expit(s) / len(X)                                         # dL/ds, (n,)
-        gA = np.outer(g, a) * (1 - A ** 2)                            # dL/d(W x + b)
-        gB = -np.outer(g, a) * (1 - B ** 2)                           # dL/d(W x' + b)
-        gW = gA.T @ X + gB.T @ Y + 2 * self.alpha * W
+        G = np.outer(g, np.r_[a, -a]) * (1 - AB ** 2)   # dL/d(W x + b), dL/d(W x' + b)
+        P = (G.T.astype(np.float32) @ X).astype(np.float64)          # (2k, 768)
+        gW = P[:k] + _rot(P[k:]) + 2 * self.alpha * W
         ga = (A - B).T @ g + 2 * self.alpha * a
-        return L, np.concatenate([gW.ravel(), gA.sum(0) + gB.sum(0), ga])
+        return L, np.concatenate([gW.ravel(), G[:, :k].sum(0) + G[:, k:].sum(0), ga])
 
     def fit(self, tiny, y=None):
         """Fit on upright tiny images ``tiny`` (n, 768) or (n, 24, 32), float in [0, 1]."""
@@ -227,15 +236,23 @@ class OrientationMLP(BaseEstimator):
 
         validate_parameter_constraints(self._parameter_constraints, self.get_params(),
                                        caller_name=type(self).__name__)
-        X, Y = self._inputs(tiny)
-        if len(X) == 0:
+        flat = np.asarray(tiny, dtype=np.float32).reshape(-1, 768)
+        if len(flat) == 0:
             raise InputError("OrientationMLP needs at least one training frame; got none.")
+        if self.max_frames is not None and len(flat) > self.max_frames:
+            flat = flat[np.linspace(0, len(flat) - 1, self.max_frames).round().astype(int)]
+        X = _standardised(flat).astype(np.float32)
         k, d = self.hidden, X.shape[1]
         rng = check_random_state(self.random_state)
         theta = np.concatenate([rng.standard_normal(k * d) / np.sqrt(d), np.zeros(k),
                                 rng.standard_normal(k) / np.sqrt(k)])
-        res = minimize(self._loss, theta, args=(X, Y), jac=True, method="L-BFGS-B",
-                       options={"maxiter": self.max_iter})
+        # one BLAS thread: the products (n x 768 by 768 x 2k) are too small to share,
+        # and with other work on the cores, threads that wait for each other made a fit
+        # 7x slower (0.44 s against 3.2 s for 800 frames, 2 threads on a loaded 2-core
+        # machine)
+        with threadpool_limits(1):
+            res = minimize(self._loss, theta, args=(X,), jac=True, method="L-BFGS-B",
+                           options={"maxiter": self.max_iter})
         self.coef_hidden_ = res.x[:k * d].reshape(k, d).copy()
         self.intercept_hidden_ = res.x[k * d:k * (d + 1)].copy()
         self.coef_output_ = res.x[-k:].copy()
@@ -251,7 +268,7 @@ class OrientationMLP(BaseEstimator):
         cache = getattr(self, "_both", None)
         if cache is None or cache[0] is not self.coef_hidden_:
             W = self.coef_hidden_
-            both = np.concatenate([W, W.reshape(-1, 24, 32)[:, ::-1, ::-1].reshape(len(W), -1)])
+            both = np.concatenate([W, _rot(W)])
             cache = self._both = (W, np.ascontiguousarray(both.T),
                                   np.r_[self.intercept_hidden_, self.intercept_hidden_],
                                   np.r_[self.coef_output_, -self.coef_output_])
