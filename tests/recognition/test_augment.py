@@ -8,6 +8,7 @@ import pytest
 from tinyplaces import PlaceRecognizer
 from tinyplaces.preprocessing import mirror_images
 from tinyplaces.recognition.calibration import fit_with_temperature, held_out_blocks
+from tinyplaces.recognition.novelty import NoveltyDetector, novelty_statistics
 from tinyplaces.recognition.recognizer import make_head
 from tinyplaces.recognition.temporal import HMMFilter
 
@@ -48,6 +49,16 @@ def test_the_features_learn_from_the_mirror_images_too():
     np.testing.assert_allclose(flip.mean_, both.mean(0), rtol=1e-5, atol=1e-6)
     np.testing.assert_allclose(none.mean_, flat.mean(0), rtol=1e-5, atol=1e-6)
     assert np.abs(none.mean_ - mirror_images(none.mean_[None])[0]).max() > 0.1
+
+
+def test_the_novelty_cut_sees_the_held_out_frames_only_and_not_their_mirrors():
+    X, _ = _data(n_per_room=400)                             # 1,200 frames: 10 % held out
+    rec = _small(augment="flip").fit_features(X)
+    held, kept = held_out_blocks([len(X)], fraction=0.1)
+    assert rec.pipeline_[1].n_samples_seen_ == 2 * kept.sum()   # kept frames and mirrors
+    S = novelty_statistics(X[held], rec._whiten, rec.pipeline_.named_steps["dbn"],
+                           orientation=rec.novelty_orientation_)
+    assert rec.novelty_threshold_ == pytest.approx(NoveltyDetector().fit(S).novelty_threshold_)
 
 
 def test_the_head_is_the_one_fitted_on_frames_and_mirror_images():

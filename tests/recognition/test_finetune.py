@@ -53,7 +53,8 @@ def _start(n_iter):
     """A fitted recognizer's steps, the whitened frames, labels, the held-out blocks and
     a head fitted on the other frames: what fine_tune starts from."""
     X, y = _rooms_tiny()
-    rec = PlaceRecognizer(hidden_layer_sizes=(32, 16), n_iter=n_iter, random_state=0).fit(X, y)
+    rec = PlaceRecognizer(hidden_layer_sizes=(32, 16), n_iter=n_iter, augment="none",
+                          random_state=0).fit(X, y)       # fine_tune sees these frames
     steps = rec.pipeline_.named_steps
     V = rec._whiten(X)
     held, _ = held_out_blocks([len(y)])

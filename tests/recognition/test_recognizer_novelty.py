@@ -9,8 +9,10 @@ from tinyplaces.recognition import decide
 from tinyplaces.recognition.calibration import TemperatureScaling, held_out_blocks
 from tinyplaces.recognition.novelty import fit_orientation, novelty_statistics
 
+# the frames as they are: these tests rebuild the features by hand from them
+# (tests/recognition/test_augment.py: the same with mirror images)
 SMALL = {"hidden_layer_sizes": (24, 12), "n_iter": 3, "random_state": 0,
-         "whitening_params": {"epsilon": 0.1}}
+         "whitening_params": {"epsilon": 0.1}, "augment": "none"}
 
 
 def room_runs(n_per=50, seed=0):
