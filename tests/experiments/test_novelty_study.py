@@ -101,7 +101,7 @@ def test_openset_auroc_by_hand(protocol_run):
     results, scores = run_openset(tiny, labels, cells, rooms=["KT"], C=0.1, **FAST_DBN)
     room = results["per_room"]["KT"]
     train = np.unique(np.concatenate([c["train"] for c in cells]))
-    rec = PlaceRecognizer(C=0.1, random_state=0, **FAST_DBN).fit_features(
+    rec = PlaceRecognizer(C=0.1, random_state=0, augment="none", **FAST_DBN).fit_features(
         tiny[train[labels[train] != "KT"]])
     T = tiny.reshape(len(tiny), -1)
     F, s = rec.transform(T), rec.novelty_score(T)
