@@ -100,10 +100,26 @@ def test_temperature_sees_held_out_frames_only_and_the_head_their_mirrors_not():
 
 
 @pytest.mark.parametrize("calibration", ["none", "temperature"])
-def test_fine_tuning_with_mirror_images(calibration):
+def test_fine_tuning_with_mirror_images(calibration, monkeypatch):
+    from tinyplaces.recognition import finetune
+
+    seen = {}
+    real = finetune.fine_tune
+
+    def spy(dbn, scaler, head, V, y, held, **kw):
+        seen.update(V=V, y=y, held=held)
+        return real(dbn, scaler, head, V, y, held, **kw)
+
+    monkeypatch.setattr(finetune, "fine_tune", spy)
     X, y = _data(n_per_room=60)
     rec = _small(augment="flip", fine_tune=True, calibration=calibration,
                  fine_tune_params={"max_epochs": 2}).fit(X, y, lengths=[90, 90])
+    # the frames, then their mirror images, whitened; each mirror held out with its frame
+    flat = X.reshape(len(X), -1)
+    held, _ = held_out_blocks([90, 90])
+    np.testing.assert_array_equal(seen["held"], np.tile(held, 2))
+    np.testing.assert_array_equal(seen["y"], np.tile(y, 2))
+    np.testing.assert_allclose(seen["V"][180:], rec._whiten(mirror_images(flat)), atol=1e-6)
     assert rec.predict_proba(X).shape == (180, 3)
     assert np.isfinite(rec.temperature_) and rec.temperature_ > 0
     assert len(rec.fine_tune_history_["held_out_log_loss"]) >= 2

@@ -100,10 +100,15 @@ _DETAIL_FLOOR = 1e-9
 _TOP_MINUS_BOTTOM = np.r_[np.full(384, 1 / 384), np.full(384, -1 / 384)]
 
 
+def _rot(M):
+    """Rows of 768 (24 x 32 images) rotated by 180 degrees: the reversed rows."""
+    return M[:, ::-1]
+
+
 def rotated_frames(tiny):
     """Tiny images rotated by 180 degrees, (n, 768) float32 (the upside-down hypothesis)."""
     T = np.asarray(tiny, dtype=np.float32)
-    return np.ascontiguousarray(T.reshape(len(T), 24, 32)[:, ::-1, ::-1]).reshape(-1, 768)
+    return np.ascontiguousarray(_rot(T.reshape(len(T), 768)))
 
 
 def _both_orientations(flat, whiten, whitened):
@@ -130,11 +135,6 @@ def _orientation_pairs(flat, whiten, dbn, whitened=None):
     H = expit(X, out=X)
     n = len(flat)
     return H[:n] - H[n:], F
-
-
-def _rot(M):
-    """Rows of 768 (24 x 32 images) rotated by 180 degrees: the reversed rows."""
-    return M[:, ::-1]
 
 
 def _standardised(flat):

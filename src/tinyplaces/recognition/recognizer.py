@@ -79,8 +79,9 @@ DEFAULT_TINY = {"n_jobs": -1}
 # - 512 first-layer units: +2.6 points over 256 on the development world;
 # - every training frame also mirrored left to right (augment="flip"), for the whitening,
 #   the DBN and the classifier: a room seen from the mirrored pose is the same room
-#   (benchmarks/study_flip.py: +1.5 to +3.7 points on the photographs over three seeds,
-#   and on the development world; the same flips lower the pixel softmax).
+#   (benchmarks/study_flip.py, docs/study_alphabet.md: +2.0 / +3.7 / +2.2 points on the
+#   photographs over three DBN seeds, -0.4 / -0.2 on the development world; the same
+#   flips lower the pixel softmax, whose rows keep the frames as they are).
 DEFAULT_WHITENING = {"epsilon": 0.001, "unit_variance": True}  # whitening_params=None
 # dbn_params=None: the first layer's settings below, the DBN's defaults above it
 _RECOMMENDED_FIRST_LAYER = {"learning_rate": 0.01, "sparsity_target": 0.05,
