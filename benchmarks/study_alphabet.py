@@ -199,6 +199,18 @@ def load_photos(root="../shared/data/places365-rooms"):
 LOADERS = {"sim": load_sim, "photos": load_photos}
 
 
+def load_flat(name):
+    """``LOADERS[name]``'s data as (tiny (n, 768) float32 in [0, 1], labels, cells, the
+    rows the alphabet learns from: at most 10,000 of the cells' training frames)."""
+    from tinyplaces.experiments.protocol import _alphabet_rows
+
+    d = LOADERS[name]()
+    tiny = d["tiny"].reshape(len(d["tiny"]), -1)
+    tiny = tiny.astype(np.float32) / 255 if tiny.dtype == np.uint8 else tiny.astype(
+        np.float32)
+    return tiny, np.asarray(d["labels"]), d["cells"], _alphabet_rows(d["cells"], 10000)
+
+
 # -- one measurement -------------------------------------------------------------------
 
 def measure(data, s, filters_path=None):

@@ -72,18 +72,12 @@ def main(argv=None):
     ap.add_argument("--out", default="benchmarks/results")
     args = ap.parse_args(argv)
 
-    from study_alphabet import load_photos, load_sim
+    from study_alphabet import load_flat
 
-    from tinyplaces.experiments.protocol import _alphabet_rows
     from tinyplaces.preprocessing import ZCAWhitening, mirror_images
     from tinyplaces.recognition.recognizer import DEFAULT_WHITENING, PlaceRecognizer
 
-    d = load_photos() if args.data == "photos" else load_sim()
-    tiny = d["tiny"].reshape(len(d["tiny"]), -1)
-    tiny = tiny.astype(np.float32) / 255 if tiny.dtype == np.uint8 else tiny.astype(
-        np.float32)
-    y, cells = np.asarray(d["labels"]), d["cells"]
-    rows = _alphabet_rows(cells, 10000)
+    tiny, y, cells, rows = load_flat(args.data)
     mirrored = mirror_images(tiny)
     results = {"data": args.data, "seed": args.seed, "n_alphabet_frames": int(len(rows))}
     for aug in (False, True):

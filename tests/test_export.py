@@ -13,6 +13,7 @@ ort = pytest.importorskip("onnxruntime", reason="the onnx extra is not installed
 pytest.importorskip("onnx", reason="the onnx extra is not installed")
 
 from tinyplaces.export import to_onnx  # noqa: E402
+from tinyplaces.recognition.recognizer import default_dbn_params  # noqa: E402
 
 PHOTOS = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "places365-rooms"
 
@@ -49,9 +50,12 @@ UNIT = {"epsilon": 0.01, "unit_variance": True}
 
 
 @pytest.mark.parametrize("kw, tol", [
+    # the recommended DBN: the head reads both layers' codes (a Concat in the graph)
     ({"features": "dbn", "hidden_layer_sizes": (32, 16), "whitening_params": UNIT}, TOL),
     ({"features": "dbn", "hidden_layer_sizes": (24,), "whitening_params": UNIT,
       "dbn_params": {"layer_params": [{"learn_sigma": True}]}}, TOL),  # 1/sigma folded in
+    ({"features": "dbn", "hidden_layer_sizes": (32, 16), "whitening_params": UNIT,
+      "dbn_params": {**default_dbn_params(2), "output": "top"}}, TOL),   # the top alone
     ({"features": "pixels"}, TOL),
     ({"features": "dbn", "hidden_layer_sizes": (32, 16)}, TOL_ILL_CONDITIONED),
 ])

@@ -104,9 +104,14 @@ def to_onnx(rec, path=None):
 
     layers = _layers(rec)
     two_rooms = len(rec.classes_) == 2 and layers[-1][0].shape[1] == 1
-    nodes, inits = [], []
+    dbn = rec.pipeline_.named_steps.get("dbn")
+    all_layers = dbn is not None and dbn.output == "all"   # the head reads every layer
+    nodes, inits, codes = [], [], []
     x = "tiny"
     for i, (W, c, act) in enumerate(layers):
+        if act == "Softmax" and all_layers and len(codes) > 1:
+            nodes.append(helper.make_node("Concat", codes, ["codes"], axis=1))
+            x = "codes"
         if two_rooms and act == "Softmax":
             # scikit-learn's binary head has one logit z: p = [1 - sigmoid(z), sigmoid(z)]
             # = softmax([0, z]); widen the weights so one Softmax serves both cases
@@ -124,6 +129,7 @@ def to_onnx(rec, path=None):
         if act == "Sigmoid":
             nodes.append(helper.make_node("Sigmoid", [out], [f"h{i}"]))
             out = f"h{i}"
+            codes.append(out)
         elif act == "Softmax":
             nodes.append(helper.make_node("Softmax", [out], ["probabilities"], axis=1))
             out = "probabilities"

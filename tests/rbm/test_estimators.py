@@ -223,6 +223,16 @@ def test_dbn_stacks_layers_on_hidden_probabilities():
         H = layer.transform(H)
     np.testing.assert_array_equal(dbn.transform(X), H)
     assert dbn.transform(X).dtype == np.float32
+    # output="all": every layer's probabilities side by side, bottom first; the same
+    # training (set_params changes only what transform returns)
+    codes, H = [], X
+    for layer in dbn.layers_:
+        H = layer.transform(H)
+        codes.append(H)
+    np.testing.assert_array_equal(dbn.set_params(output="all").transform(X),
+                                  np.hstack(codes))
+    assert dbn.transform(X).shape == (300, 8 + 5 + 3)
+    dbn.set_params(output="top")
     # layer 2 was trained on layer 1's probabilities: refitting it on them reproduces it
     again = BernoulliRBM(**dbn.layers_[1].get_params()).fit(dbn.layers_[0].transform(X))
     np.testing.assert_array_equal(again.components_, dbn.layers_[1].components_)

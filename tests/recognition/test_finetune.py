@@ -30,13 +30,13 @@ def _rooms_tiny(n_per_room=150, noise=0.3, seed=0):
     return X[perm], y[perm]
 
 
-def _network(n_classes, dtype=np.float64, seed=0):
+def _network(n_classes, dtype=np.float64, seed=0, output="top", sizes=(7, 5)):
     """A small DBN (with sigma != 1 on the Gaussian layer, to exercise 1 / sigma), its
     scaler and a softmax head, and data: (net, V, y)."""
     rng = np.random.default_rng(seed)
     V = rng.standard_normal((60, 12)).astype(dtype)
     y = np.arange(60) % n_classes
-    dbn = DBN(hidden_layer_sizes=(7, 5), n_iter=2, random_state=0).fit(V)
+    dbn = DBN(hidden_layer_sizes=sizes, n_iter=2, output=output, random_state=0).fit(V)
     dbn.layers_[0].sigma_ = rng.uniform(0.5, 2.0, 12).astype(dtype)
     for rbm in dbn.layers_:   # weights of order one: features that vary, a loss of order one
         rbm.components_ = rng.normal(0, 0.5, rbm.components_.shape).astype(dtype)
@@ -63,9 +63,13 @@ def _start(n_iter):
     return steps, V, y, held, head
 
 
+@pytest.mark.parametrize("output, sizes", [("top", (7, 5)), ("all", (7, 5, 4))])
 @pytest.mark.parametrize("n_classes", [3, 2])
-def test_gradient_matches_central_finite_differences(n_classes):
-    net, V, y = _network(n_classes)
+def test_gradient_matches_central_finite_differences(n_classes, output, sizes):
+    # output="all": the head reads every layer, so each layer's gradient sums the path
+    # through the layers above and its own path into the head
+    net, V, y = _network(n_classes, output=output, sizes=sizes)
+    assert net.params[-2].shape[1] == (sum(sizes) if output == "all" else sizes[-1])
     loss, grads = net.loss_and_grad(V, y, n_total=200)
     assert np.isclose(loss, net.loss_and_grad(V, y, 200)[0])
     rng = np.random.default_rng(1)
@@ -83,9 +87,11 @@ def test_gradient_matches_central_finite_differences(n_classes):
             assert (up - down) / (2 * eps) == pytest.approx(g[idx], rel=1e-6, abs=1e-8)
 
 
-def test_forward_is_the_recognizers_probabilities():
+@pytest.mark.parametrize("output", ["top", "all"])
+def test_forward_is_the_recognizers_probabilities(output):
     X, y = _rooms_tiny(60)
-    rec = PlaceRecognizer(hidden_layer_sizes=(32, 16), n_iter=2, random_state=0).fit(X, y)
+    rec = PlaceRecognizer(hidden_layer_sizes=(32, 16), n_iter=2, random_state=0,
+                          dbn_params={"output": output}).fit(X, y)
     steps = rec.pipeline_.named_steps
     net = FineTuneNetwork(steps["dbn"], steps["scale"], steps["head"], C=0.01)
     Z = net.full_logits(net.forward(rec._whiten(X))[0])

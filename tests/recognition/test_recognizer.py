@@ -38,7 +38,8 @@ def test_probabilities_and_classes(fitted):
     assert P.shape == (len(X), 3)
     np.testing.assert_allclose(P.sum(axis=1), 1, rtol=1e-6)
     assert rec.classes_.tolist() == ["CR", "KT", "PA"]
-    assert rec.transform(X).shape == (len(X), 12)
+    # the recommended DBN's features: both layers' codes side by side
+    assert rec.transform(X).shape == (len(X), sum(SMALL["hidden_layer_sizes"]))
     assert rec.score(X, y) > 0.4  # above chance (1/3); 3 epochs learn little
 
 

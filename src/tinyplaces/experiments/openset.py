@@ -106,7 +106,7 @@ def run_openset(tiny, labels, cells, *, rooms=None, hidden_layer_sizes=(256, 128
                               max_iter=max_iter, augment="none", random_state=random_state,
                               **extra)
         rec.fit_features(tiny[rows])
-        F = rec.transform(tiny)                                   # (n, 128)
+        F = rec.transform(tiny)                                   # (n, d) DBN features
         score = rec.novelty_score(tiny)                           # (n,)
         novel_all = score > rec.novelty_threshold_
         seen = np.zeros(len(tiny), dtype=bool)

@@ -287,7 +287,7 @@ def run_protocol(tiny, labels, cells, *, sequence_ids=None, temporal=True,
     stage = f"features of all {len(tiny)} frames"
     report(stage, 0, 1)
     W = rec.pipeline_[:2].transform(tiny)            # (n, 768) whitened pixels
-    F = rec.pipeline_[2:-1].transform(W)             # (n, 128) DBN features, standardised
+    F = rec.pipeline_[2:-1].transform(W)             # (n, d) DBN features, standardised
     W = StandardScaler().fit(W[train_rows]).transform(W)  # same standardisation for pixels
     report(stage, 1, 1)
     timings["features_s"] = time.perf_counter() - t0

@@ -43,6 +43,12 @@ class DBN(TransformerMixin, BaseEstimator):
         ``[{"learning_rate": 0.002}, {"learning_rate": 0.02, "sparsity_target": 0.05}]``);
         they override ``n_iter``, ``batch_size`` and the RBM's own defaults (Gaussian:
         learning rate 0.002, weight decay 0.0002; Bernoulli: learning rate 0.02).
+    output : {"top", "all"}, default="top"
+        What :meth:`transform` returns: ``"top"`` the top layer's hidden probabilities
+        (the paper's features), ``"all"`` every layer's side by side, bottom first (the
+        recommended settings' features: the first layer's localized parts and the codes
+        above them; on the development world the softmax on them gained +0.8 to +1.2
+        points over the top layer alone, see DEVELOPERS.md). Training is the same.
     backend : {"numpy", "torch"}, default="numpy"
     device : str, default="cpu"
     verbose : int, default=0
@@ -71,6 +77,7 @@ class DBN(TransformerMixin, BaseEstimator):
         "n_iter": [Interval(Integral, 0, None, closed="left")],
         "batch_size": [Interval(Integral, 1, None, closed="left")],
         "layer_params": [list, tuple, None],
+        "output": [StrOptions({"top", "all"})],
         "backend": [StrOptions({"numpy", "torch"})],
         "device": [str],
         "verbose": ["verbose"],
@@ -78,13 +85,14 @@ class DBN(TransformerMixin, BaseEstimator):
     }
 
     def __init__(self, hidden_layer_sizes=(256, 128), *, first_layer="gaussian", n_iter=100,
-                 batch_size=100, layer_params=None, backend="numpy", device="cpu",
-                 verbose=0, random_state=None):
+                 batch_size=100, layer_params=None, output="top", backend="numpy",
+                 device="cpu", verbose=0, random_state=None):
         self.hidden_layer_sizes = hidden_layer_sizes
         self.first_layer = first_layer
         self.n_iter = n_iter
         self.batch_size = batch_size
         self.layer_params = layer_params
+        self.output = output
         self.backend = backend
         self.device = device
         self.verbose = verbose
@@ -142,19 +150,28 @@ class DBN(TransformerMixin, BaseEstimator):
         return self
 
     def transform(self, X):
-        """Top-layer hidden probabilities, shape (n_samples, hidden_layer_sizes[-1]).
+        """Hidden probabilities: the top layer's, shape (n_samples,
+        hidden_layer_sizes[-1]), or with ``output="all"`` every layer's side by side,
+        bottom first, shape (n_samples, sum(hidden_layer_sizes)).
 
         Each layer passes up its probabilities ``p(h | v)`` (mean-field), so each row's
         features depend on that row alone.
         """
         check_is_fitted(self, "layers_")
         H = validate_data(self, X, reset=False, dtype=[np.float32, np.float64])
-        H = H.astype(self.layers_[0].components_.dtype, copy=False)
         # validated once here: each layer's own transform would check again, which
         # costs more than the products for the single frames a robot classifies
+        return self._codes(H)
+
+    def _codes(self, H):
+        """:meth:`transform` of an array already checked (2-D, float, ``n_features_in_``
+        columns): no validation, which costs 3-4x the products for one frame."""
+        H = H.astype(self.layers_[0].components_.dtype, copy=False)
+        codes = []
         for rbm in self.layers_:
             H = rbm._mean_hiddens(H)
-        return H
+            codes.append(H)
+        return H if self.output == "top" or len(codes) == 1 else np.hstack(codes)
 
     def __sklearn_tags__(self):
         tags = super().__sklearn_tags__()

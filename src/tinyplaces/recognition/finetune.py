@@ -6,7 +6,9 @@ the logistic function), the fixed feature standardisation and the softmax head::
 
     h_0 = v                                   whitened frames, (n, 768)
     h_l = sigmoid(hidden_input_l(h_{l-1}))    = sigmoid(c_l + W_l (h_{l-1} / sigma_l)), (n, n_l)
-    s   = (h_L - mean) / scale                the StandardScaler, fixed, (n, n_L)
+    f   = h_L, or [h_1, ..., h_L]             the DBN's features (its ``output``: "top"
+                                              or "all", side by side), (n, d)
+    s   = (f - mean) / scale                  the StandardScaler, fixed, (n, d)
     z   = s A^T + a                           the head's logits, (n, k) (one column for
                                               two rooms: the logits are then [0, z])
     loss = mean_i [logsumexp(z_i) - z_{i, y_i}] + ||A||^2 / (2 C n)
@@ -76,6 +78,7 @@ class FineTuneNetwork:
 
     def __init__(self, dbn, scaler, head, C, dtype=np.float32):
         self.layers = dbn.layers_
+        self.all_layers = getattr(dbn, "output", "top") == "all" and len(self.layers) > 1
         self.dtype = np.dtype(dtype)
         self.C = float(C)
         self.fixed = []   # per layer the _Params arrays that are not trained (b, sigma)
@@ -105,6 +108,8 @@ class FineTuneNetwork:
             out = expit(rbm._hidden_input(H, P))                 # (n, n_l)
             cache.append((H, P, out))
             H = out
+        if self.all_layers:
+            H = np.hstack([out for _, _, out in cache])           # (n, n_1 + ... + n_L)
         S = (H - self.mean) / self.scale                          # (n, d)
         Z = S @ params[-2].T + params[-1]                         # (n, k')
         return Z, cache, S
@@ -154,7 +159,11 @@ class FineTuneNetwork:
         grads = [None] * len(params)
         grads[-2] = G.T @ S + A / (self.C * n_total)              # (k', d)
         grads[-1] = G.sum(axis=0)                                 # (k',)
-        D = (G @ A) / self.scale                                  # dloss/dh_L, (m, d)
+        D = (G @ A) / self.scale                                  # dloss/df, (m, d)
+        direct = None   # with all layers' features: dloss/dh_l through the head, per layer
+        if self.all_layers:
+            direct = np.split(D, np.cumsum([c[2].shape[1] for c in cache])[:-1], axis=1)
+            D = direct[-1]                                        # dloss/dh_L
         for k in range(len(self.layers) - 1, -1, -1):
             H_in, P, out = cache[k]
             D = D * out * (1 - out)                               # dloss/d(hidden input)
@@ -167,6 +176,8 @@ class FineTuneNetwork:
                 D = D @ P.W                                       # dloss/dh_{l-1}
                 if P.inv_sigma is not None:
                     D = D * P.inv_sigma
+                if direct is not None:
+                    D = D + direct[k - 1]                         # h_{l-1} feeds the head too
         return loss, grads
 
     def write_back(self, dbn, head):

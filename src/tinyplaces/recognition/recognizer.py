@@ -7,6 +7,9 @@ The paper's recognizer as one scikit-learn estimator. Inside it is a
     TinyImages -> ZCAWhitening -> DBN (768-256-128) -> StandardScaler -> LogisticRegression
      (n, 768)      (n, 768)          (n, 128)          (n, 128)        (n, n_classes)
 
+(the paper's settings; with the recommended ones, the defaults, the DBN is 768-512-128
+and gives both layers' codes side by side, (n, 640)).
+
 The standardisation (fitted, like the DBN, without labels) is not in the paper: it makes
 the classifier's L2 penalty independent of the scale of the activations. With
 ``features="pixels"`` the DBN is dropped (the paper-style baseline: the same softmax on
@@ -77,6 +80,11 @@ DEFAULT_TINY = {"n_jobs": -1}
 #   image-wide: the data are nearly rotation-symmetric once whitened, and L1 plus sparse
 #   units break that symmetry towards local parts);
 # - 512 first-layer units: +2.6 points over 256 on the development world;
+# - the softmax reads both layers' codes side by side (the DBN's output="all": the 512
+#   first-layer parts and the 128 codes above them), not the top layer alone: +1.2 /
+#   +0.8 / +1.1 points on the development world for three DBN seeds, +1.2 / -1.3 / -0.7
+#   on the photographs (within their noise: 600 images); the first layer alone lost
+#   0.6-1.0 on the development world (benchmarks/study_layers.py, docs/study_alphabet.md);
 # - every training frame also mirrored left to right (augment="flip"), for the whitening,
 #   the DBN and the classifier: a room seen from the mirrored pose is the same room
 #   (benchmarks/study_flip.py, docs/study_alphabet.md: +2.0 / +3.7 / +2.2 points on the
@@ -86,7 +94,7 @@ DEFAULT_WHITENING = {"epsilon": 0.001, "unit_variance": True}  # whitening_param
 # dbn_params=None: the first layer's settings below, the DBN's defaults above it
 _RECOMMENDED_FIRST_LAYER = {"learning_rate": 0.01, "sparsity_target": 0.05,
                             "sparsity_cost": 0.5, "weight_decay_l1": 0.005}
-DEFAULT_DBN = {"layer_params": [_RECOMMENDED_FIRST_LAYER, {}]}
+DEFAULT_DBN = {"layer_params": [_RECOMMENDED_FIRST_LAYER, {}], "output": "all"}
 RECOMMENDED = {
     "hidden_layer_sizes": (512, 128),
     "n_iter": 100,
@@ -138,8 +146,10 @@ _NOVELTY_FOLDS = 5
 
 def default_dbn_params(n_layers):
     """``dbn_params=None`` for a DBN of ``n_layers`` layers: the recommended first layer
-    (``DEFAULT_DBN``'s), the DBN's defaults for the layers above."""
-    return {"layer_params": [dict(_RECOMMENDED_FIRST_LAYER)] + [{}] * (n_layers - 1)}
+    (``DEFAULT_DBN``'s), the DBN's defaults for the layers above, every layer's codes as
+    the features (``DEFAULT_DBN``'s ``output``)."""
+    return {"layer_params": [dict(_RECOMMENDED_FIRST_LAYER)] + [{}] * (n_layers - 1),
+            "output": DEFAULT_DBN["output"]}
 
 
 def make_head(head="softmax", *, C=None, max_iter=1000, random_state=None):
@@ -669,7 +679,8 @@ class PlaceRecognizer(ClassifierMixin, TransformerMixin, BaseEstimator):
     # -- inference ----------------------------------------------------------------------
 
     def transform(self, X):
-        """Features the classifier sees: DBN activations (n, 128) or whitened pixels (n, 768),
+        """Features the classifier sees: DBN activations (n, 128; (n, 640) with the
+        recommended settings: both layers) or whitened pixels (n, 768),
         standardised; with ``features="cnn"`` the tiny images themselves (n, 768)."""
         check_is_fitted(self, "pipeline_")
         return self._features(self._tiny(X))
@@ -737,7 +748,7 @@ class PlaceRecognizer(ClassifierMixin, TransformerMixin, BaseEstimator):
         W = self._whiten(T) if W is None else W                   # (n, 768)
         H = W
         for _, step in self.pipeline_.steps[2:-2]:                # the DBN, if any
-            H = step.transform(H)                                 # (n, 128)
+            H = step._codes(H)     # (n, 640); W is ours, float32, so no validation
         A, b = self._scaled_head(self._head())
         z = H @ A + b                                             # (n, n_classes) logits
         if z.shape[1] == 1:  # two rooms: one logit z; softmax([0, z]) = [1 - p, p]
