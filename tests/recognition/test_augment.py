@@ -8,7 +8,12 @@ import pytest
 from tinyplaces import PlaceRecognizer
 from tinyplaces.preprocessing import mirror_images
 from tinyplaces.recognition.calibration import fit_with_temperature, held_out_blocks
-from tinyplaces.recognition.novelty import NoveltyDetector, novelty_statistics
+from tinyplaces.recognition.novelty import (
+    NEIGHBOUR_BANK,
+    NoveltyDetector,
+    novelty_statistics,
+    top_codes,
+)
 from tinyplaces.recognition.recognizer import make_head
 from tinyplaces.recognition.temporal import HMMFilter
 
@@ -56,8 +61,14 @@ def test_the_novelty_cut_sees_the_held_out_frames_only_and_not_their_mirrors():
     rec = _small(augment="flip").fit_features(X)
     held, kept = held_out_blocks([len(X)], fraction=0.1)
     assert rec.pipeline_[1].n_samples_seen_ == 2 * kept.sum()   # kept frames and mirrors
-    S = novelty_statistics(X[held], rec._whiten, rec.pipeline_.named_steps["dbn"],
-                           orientation=rec.novelty_orientation_)
+    dbn = rec.pipeline_.named_steps["dbn"]
+    # the neighbour bank holds the kept frames' codes, not their mirrors'
+    assert len(rec.novelty_neighbours_.bank_) == min(kept.sum(), NEIGHBOUR_BANK)
+    np.testing.assert_allclose(rec.novelty_neighbours_.mean_, top_codes(
+        dbn, dbn.layers_[0].transform(rec._whiten(X[kept].reshape(-1, 768)))).mean(axis=0),
+        rtol=1e-5)
+    S = novelty_statistics(X[held], rec._whiten, dbn, orientation=rec.novelty_orientation_,
+                           neighbours=rec.novelty_neighbours_)
     assert rec.novelty_threshold_ == pytest.approx(NoveltyDetector().fit(S).novelty_threshold_)
 
 

@@ -7,6 +7,7 @@ from tinyplaces import DBN
 from tinyplaces.exceptions import InputError
 from tinyplaces.recognition.novelty import (
     STATISTICS,
+    CodeNeighbours,
     NoveltyDetector,
     OrientationMLP,
     _standardised,
@@ -53,13 +54,49 @@ def test_statistics_of_one_frame_by_hand(dbn):
     assert got["roughness_y"] == pytest.approx(np.log(dy1 / dy2), abs=1e-5)
     assert got["upright"] == pytest.approx((t[:12].mean() - t[12:].mean()) / t.std(), rel=1e-5)
     assert got["orientation"] == 0                      # no orientation weights given
+    assert got["neighbour"] == 0                        # no bank of codes given
     w = rng.standard_normal(16)
     hidden = [1 / (1 + np.exp(-(l1.intercept_hidden_
                                 + l1.components_ @ (u[0] / l1.sigma_)))) for u in
               (v, whiten(rotated.reshape(1, 768)))]
     o = novelty_statistics(t[None], whiten, model, orientation=w)[0]
-    assert o[-1] == pytest.approx(float(w @ (hidden[0] - hidden[1])), rel=1e-4)
-    np.testing.assert_array_equal(o[:-1], S[:-1])
+    k = NAMES.index("orientation")
+    assert o[k] == pytest.approx(float(w @ (hidden[0] - hidden[1])), rel=1e-4)
+    np.testing.assert_array_equal(np.delete(o, k), np.delete(S, k))
+
+
+def test_neighbour_statistic_is_the_distance_to_the_nearest_code_by_brute_force(dbn):
+    model, X = dbn
+    rng = np.random.default_rng(2)
+    train = rng.random((400, 768)).astype(np.float32)
+    codes = model.transform(whiten(train)).astype(np.float64)  # top layer, (400, 8)
+    bank = CodeNeighbours(max_frames=100).fit(codes)
+    kept = np.linspace(0, 399, 100).round().astype(int)       # evenly spaced, in order
+    std = codes.std(axis=0)
+    scale = np.maximum(std, 1e-3 * std.max())
+
+    def unit(c):
+        z = (c - codes.mean(axis=0)) / scale
+        return z / np.linalg.norm(z)
+
+    frames = np.concatenate([train[kept[:3]], rng.random((5, 768)).astype(np.float32)])
+    S = novelty_statistics(frames, whiten, model, neighbours=bank)
+    got = S[:, NAMES.index("neighbour")]
+    # the codes of all frames in one product, as the statistic computes them (one row
+    # at a time rounds differently, and these codes spread by only ~5e-4)
+    for c, d in zip(model.transform(whiten(frames)).astype(np.float64), got, strict=True):
+        u = unit(c)
+        want = min(np.linalg.norm(u - unit(c)) for c in codes[kept])
+        # squared: near 0 the root turns float32 rounding of u . b (1e-7) into 3e-4
+        assert d ** 2 == pytest.approx(want ** 2, abs=2e-6)
+    np.testing.assert_allclose(got[:3], 0, atol=1e-3)       # codes of the bank itself
+    assert np.all(got[3:] > 1e-3) and np.all(got <= 2)
+    # the other statistics do not depend on the bank
+    k = NAMES.index("neighbour")
+    np.testing.assert_array_equal(np.delete(S, k, axis=1), np.delete(
+        novelty_statistics(frames, whiten, model), k, axis=1))
+    with pytest.raises(InputError, match="at least one frame"):
+        CodeNeighbours().fit(np.zeros((0, 8)))
 
 
 def test_roughness_of_an_edge_a_ramp_and_noise():
@@ -166,7 +203,8 @@ def test_orientation_network_scores_by_its_formula_and_is_antisymmetric():
                                atol=1e-9)
     s_new = novelty_statistics(new, whiten, DBN(hidden_layer_sizes=(4,), n_iter=1,
                                                 random_state=0).fit(whiten(X[:50].reshape(
-                                                    50, -1))), orientation=net)[:, -1]
+                                                    50, -1))), orientation=net)[
+        :, NAMES.index("orientation")]
     np.testing.assert_allclose(s_new, net.decision_function(new))
     np.testing.assert_allclose(net.decision_function(turned), -s_new, atol=1e-9)
     assert roc_auc_score(np.r_[np.zeros(100), np.ones(100)],
@@ -226,7 +264,7 @@ def test_orientation_weights_of_an_older_model_score_the_linear_read_out():
         return 1 / (1 + np.exp(-(v @ l1.components_.T + l1.intercept_hidden_)))
 
     want = (hidden(X) - hidden(X[:, ::-1, ::-1].copy())) @ w
-    got = novelty_statistics(X, whiten, model, orientation=w)[:, -1]
+    got = novelty_statistics(X, whiten, model, orientation=w)[:, NAMES.index("orientation")]
     np.testing.assert_allclose(got, want, rtol=1e-4, atol=1e-5)
 
 

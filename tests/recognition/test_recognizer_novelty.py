@@ -7,7 +7,12 @@ from scipy.special import softmax
 from tinyplaces import PlaceRecognizer, load, save
 from tinyplaces.recognition import decide
 from tinyplaces.recognition.calibration import TemperatureScaling, held_out_blocks
-from tinyplaces.recognition.novelty import OrientationMLP, novelty_statistics
+from tinyplaces.recognition.novelty import (
+    STATISTICS,
+    CodeNeighbours,
+    OrientationMLP,
+    novelty_statistics,
+)
 
 # the frames as they are: these tests rebuild the features by hand from them
 # (tests/recognition/test_augment.py: the same with mirror images)
@@ -122,6 +127,15 @@ def test_threshold_can_be_set_and_everything_is_saved(calibrated, tmp_path):
     assert back.is_novel(X[:3]).all()
 
 
+def _bank(dbn, W):
+    """The neighbour statistic's bank fitted by hand on the top-layer codes of whitened
+    frames ``W``."""
+    H = W
+    for layer in dbn.layers_:
+        H = layer.transform(H)
+    return CodeNeighbours().fit(H)
+
+
 def test_novelty_cut_is_fitted_on_frames_held_out_of_the_dbn():
     from tinyplaces.recognition.novelty import NoveltyDetector
 
@@ -132,8 +146,11 @@ def test_novelty_cut_is_fitted_on_frames_held_out_of_the_dbn():
     few = PlaceRecognizer(**SMALL).fit_features(X[:999])      # < 1,000: no hold-out
     assert few.pipeline_[1].n_samples_seen_ == 999
     assert rec.pipeline_[1].n_samples_seen_ == kept.sum()   # the whitening saw the rest
-    S = novelty_statistics(X[held], rec._whiten, rec.pipeline_.named_steps["dbn"],
-                           orientation=rec.novelty_orientation_)
+    dbn = rec.pipeline_.named_steps["dbn"]
+    bank = _bank(dbn, rec._whiten(X[kept].reshape(-1, 768)))   # the DBN's own frames
+    np.testing.assert_allclose(rec.novelty_neighbours_.bank_, bank.bank_, atol=1e-6)
+    S = novelty_statistics(X[held], rec._whiten, dbn, orientation=rec.novelty_orientation_,
+                           neighbours=rec.novelty_neighbours_)
     want = NoveltyDetector().fit(S).novelty_threshold_
     assert rec.novelty_threshold_ == pytest.approx(want)
 
@@ -195,7 +212,9 @@ def test_small_training_sets_cross_fit_the_novelty_cut():
         part.pipeline_ = pipe
         dbn = pipe.named_steps["dbn"]
         w = OrientationMLP(random_state=0).fit(X[fold != k])
-        S[fold == k] = novelty_statistics(X[fold == k], part._whiten, dbn, orientation=w)
+        bank = _bank(dbn, part._whiten(X[fold != k].reshape(-1, 768)))
+        S[fold == k] = novelty_statistics(X[fold == k], part._whiten, dbn, orientation=w,
+                                          neighbours=bank)
     want = NoveltyDetector().fit(S)
     assert rec.novelty_threshold_ == pytest.approx(want.novelty_threshold_)
     np.testing.assert_allclose(rec.novelty_.center_, want.center_)
@@ -237,8 +256,9 @@ def test_upside_down_frames_are_novel_by_their_orientation(lit):
     assert rec.is_novel(new).mean() <= 0.1                  # 1 %, of 120 frames
     assert rec.is_novel(turned).mean() >= 0.99
     S = rec._novelty_statistics(turned)
-    np.testing.assert_allclose(S[:, -1], -rec._novelty_statistics(new)[:, -1], atol=1e-9)
-    np.testing.assert_allclose(S[:, -1], rec.novelty_orientation_.decision_function(turned))
+    k = list(STATISTICS).index("orientation")
+    np.testing.assert_allclose(S[:, k], -rec._novelty_statistics(new)[:, k], atol=1e-9)
+    np.testing.assert_allclose(S[:, k], rec.novelty_orientation_.decision_function(turned))
     assert (rec.novelty_.explain(S) == "orientation").mean() > 0.9   # caught by it
 
 

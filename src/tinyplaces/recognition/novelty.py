@@ -23,6 +23,11 @@ Per frame, from its tiny image ``t`` (24 x 32, values in [0, 1]) and its whitene
                      log-odds of "the frame is upside down" of a small network
                      (:class:`OrientationMLP`) trained to tell the training frames
                      from their rotated copies (0 without one)
+    neighbour        the distance from the frame's DBN code (its top layer's hidden
+                     probabilities, standardised, unit length) to the nearest code of
+                     a bank of the alphabet's training frames (:class:`CodeNeighbours`;
+                     0 without one): far from every frame the DBN learned from, as a
+                     room never seen is (Sun et al. 2022)
 
 Roughness compares the detail at one pixel with the detail at two, whatever the contrast
 and the content: a sharp edge gives about log(1/2), a ramp (an edge blurred over several
@@ -48,6 +53,8 @@ G. E. Hinton, "A practical guide to training restricted Boltzmann machines", UTM
 2010-003, 2010 (free energy). A. Hasasneh, E. Frenoux, P. Tarroux, ICINCO 2012.
 D. Hendrycks, K. Gimpel, "A baseline for detecting misclassified and out-of-distribution
 examples in neural networks", ICLR 2017 (the max-softmax score compared with).
+Y. Sun, Y. Ming, X. Zhu, Y. Li, "Out-of-distribution detection with deep nearest
+neighbors", ICML 2022 (the neighbour statistic).
 K. Lee, K. Lee, H. Lee, J. Shin, "A simple unified framework for detecting
 out-of-distribution samples and adversarial attacks", NeurIPS 2018
 (:class:`ClassMahalanobis`). W. Liu, X. Wang, J. Owens, Y. Li, "Energy-based
@@ -66,9 +73,10 @@ from threadpoolctl import threadpool_limits
 from tinyplaces._validation import Interval, validate_parameter_constraints
 from tinyplaces.exceptions import InputError
 
-__all__ = ["DEFAULT_QUANTILE", "ORIENTATION_ALPHA", "ORIENTATION_HIDDEN", "STATISTICS",
-           "ClassMahalanobis", "NoveltyDetector", "OrientationMLP", "energy_score",
-           "novelty_statistics", "rotated_frames"]
+__all__ = ["DEFAULT_QUANTILE", "NEIGHBOUR_BANK", "ORIENTATION_ALPHA", "ORIENTATION_HIDDEN",
+           "STATISTICS", "ClassMahalanobis", "CodeNeighbours", "NoveltyDetector",
+           "OrientationMLP", "energy_score", "novelty_statistics", "rotated_frames",
+           "top_codes"]
 
 # The share of training frames kept as normal; chosen on the development world and the
 # photographs' train split (see DEVELOPERS.md).
@@ -84,12 +92,17 @@ STATISTICS = {
     "roughness_y": "both",
     "upright": "low",
     "orientation": "high",
+    "neighbour": "high",
 }
 
 # Hidden units and L2 penalty of the orientation network (OrientationMLP); chosen on the
 # development world (see DEVELOPERS.md).
 ORIENTATION_HIDDEN = 32
 ORIENTATION_ALPHA = 1e-4
+
+# Codes in the neighbour statistic's bank (CodeNeighbours): at most this many of the
+# alphabet's frames, evenly spaced; chosen on the development world (see DEVELOPERS.md).
+NEIGHBOUR_BANK = 2000
 
 # Floors: a uniform frame has zero variance and no detail, and its log contrast and
 # roughness must still be finite (it scores as novel on contrast).
@@ -127,14 +140,86 @@ def _first_layer(dbn):
 
 def _orientation_pairs(flat, whiten, dbn, whitened=None):
     """``h(v) - h(v')`` of each frame (hidden probabilities of the first RBM of the frame
-    and of its rotated copy), (n, n_hidden), and the free energies of both, (2n,)."""
+    and of its rotated copy), (n, n_hidden), the free energies of both, (2n,), and
+    ``h(v)``, (n, n_hidden)."""
     layer = _first_layer(dbn)
     V = np.asarray(_both_orientations(flat, whiten, whitened), dtype=layer.components_.dtype)
     X = layer._hidden_input(V)                                         # (2n, n_hidden)
     F = layer._free_energy(V, hidden_input=X)                          # (2n,)
     H = expit(X, out=X)
     n = len(flat)
-    return H[:n] - H[n:], F
+    return H[:n] - H[n:], F, H[:n]
+
+
+def top_codes(dbn, first):
+    """The top layer's hidden probabilities of a DBN (or a list of its layers), given the
+    first layer's ``first`` (n, n_1); (n, n_top)."""
+    H = first
+    for layer in getattr(dbn, "layers_", dbn)[1:]:
+        H = layer._mean_hiddens(H)
+    return H
+
+
+class CodeNeighbours(BaseEstimator):
+    """How far a frame's DBN code is from every code of the frames the DBN learned from.
+
+    Fitted on the top-layer codes ``c`` (hidden probabilities) of the alphabet's training
+    frames: each code is standardised (the bank's mean and standard deviation per unit)
+    and scaled to unit length, ``u = z / |z|``; at most ``max_frames`` of them, evenly
+    spaced, are kept as the bank ``B``. A frame's statistic is the Euclidean distance from
+    its ``u`` to the nearest ``b`` of the bank, ``sqrt(2 - 2 max_b u . b)`` (0: a code of
+    the bank; 2: the opposite direction): the nearest-neighbour score of Sun et al.
+    (2022), on the generative DBN's codes and without labels, so that it serves whatever
+    classifies the frames.
+
+    Parameters
+    ----------
+    max_frames : int, default=NEIGHBOUR_BANK
+        Codes kept in the bank at most.
+
+    Attributes
+    ----------
+    mean_, scale_ : ndarray of shape (n_units,)
+        The standardisation (the scale floored at 1e-3 of the largest, so that a unit
+        that hardly varies does not dominate the direction).
+    bank_ : ndarray of shape (n_bank, n_units), float32
+        The unit-length codes.
+    """
+
+    _parameter_constraints = {"max_frames": [Interval(Integral, 1, None, closed="left")]}
+
+    def __init__(self, max_frames=NEIGHBOUR_BANK):
+        self.max_frames = max_frames
+
+    def fit(self, codes, y=None):
+        """Fit on the top-layer codes (n, n_units) of the alphabet's training frames."""
+        validate_parameter_constraints(self._parameter_constraints, self.get_params(),
+                                       caller_name=type(self).__name__)
+        C = np.asarray(codes, dtype=np.float64)
+        if C.ndim != 2 or len(C) == 0:
+            raise InputError(f"CodeNeighbours needs the codes of at least one frame, (n, "
+                             f"n_units); got shape {C.shape}.")
+        self.mean_ = C.mean(axis=0)
+        std = C.std(axis=0)
+        self.scale_ = np.maximum(std, 1e-3 * max(std.max(), 1e-12))
+        if len(C) > self.max_frames:
+            C = C[np.linspace(0, len(C) - 1, self.max_frames).round().astype(int)]
+        self.bank_ = self._unit(C).astype(np.float32)
+        return self
+
+    def _unit(self, C):
+        Z = (np.asarray(C, dtype=np.float64) - self.mean_) / self.scale_
+        return Z / np.maximum(np.linalg.norm(Z, axis=1, keepdims=True), 1e-12)
+
+    def distance(self, codes):
+        """Distance from each code (n, n_units) to the nearest code of the bank; (n,)."""
+        check_is_fitted(self, "bank_")
+        U = self._unit(codes).astype(np.float32)
+        out = np.empty(len(U))
+        for s in range(0, len(U), 2048):          # (2048, n_bank) similarities at a time
+            best = (U[s:s + 2048] @ self.bank_.T).max(axis=1).astype(np.float64)
+            out[s:s + 2048] = np.sqrt(np.maximum(2 - 2 * best, 0))
+        return out
 
 
 def _standardised(flat):
@@ -276,7 +361,8 @@ class OrientationMLP(BaseEstimator):
         return np.tanh(_standardised(flat) @ WW + bb) @ aa
 
 
-def novelty_statistics(tiny, whiten, dbn, whitened=None, orientation=None):
+def novelty_statistics(tiny, whiten, dbn, whitened=None, orientation=None,
+                       neighbours=None):
     """The statistics of :data:`STATISTICS` for each frame, columns in that order.
 
     Parameters
@@ -295,14 +381,18 @@ def novelty_statistics(tiny, whiten, dbn, whitened=None, orientation=None):
         an array: the weights ``w`` of the linear read-out of models saved before it,
         ``w . (h(v) - h(v'))``, h the first RBM's hidden probabilities; None: the
         ``orientation`` column is 0.
+    neighbours : CodeNeighbours or None
+        The bank of the DBN's codes of the alphabet's frames; None: the ``neighbour``
+        column is 0.
 
     Returns
     -------
-    ndarray of shape (n, 8), float64
+    ndarray of shape (n, 9), float64
     """
     flat = np.asarray(tiny, dtype=np.float32).reshape(-1, 768)            # (n, 768)
     n = len(flat)
-    D, F = _orientation_pairs(flat, whiten, dbn, whitened)
+    D, F, H1 = _orientation_pairs(flat, whiten, dbn, whitened)
+    near = np.zeros(n) if neighbours is None else neighbours.distance(top_codes(dbn, H1))
     f1, upside = F[:n], F[:n] - F[n:]
     if orientation is None:
         orient = np.zeros(n)
@@ -323,7 +413,7 @@ def novelty_statistics(tiny, whiten, dbn, whitened=None, orientation=None):
     rough_y = np.log(detail(T[:, 1:] - T[:, :-1]) / detail(T[:, 2:] - T[:, :-2]))
     upright = (x @ _TOP_MINUS_BOTTOM) / np.sqrt(var)
     return np.column_stack([f1, upside, mean, 0.5 * np.log(var), rough_x, rough_y, upright,
-                            orient])
+                            orient, near])
 
 
 class NoveltyDetector(BaseEstimator):
@@ -362,7 +452,7 @@ class NoveltyDetector(BaseEstimator):
     >>> det = NoveltyDetector().fit(S)
     >>> float(det.predict(S).mean())             # novel training frames: 1 - quantile
     0.01
-    >>> bool(det.predict(S[:1] + [[9, 0, 0, 0, 0, 0, 0, 0]])[0])   # a huge free energy
+    >>> bool(det.predict(S[:1] + [[9, 0, 0, 0, 0, 0, 0, 0, 0]])[0])   # a huge free energy
     True
     """
 
@@ -390,7 +480,7 @@ class NoveltyDetector(BaseEstimator):
         return S
 
     def fit(self, S, y=None):
-        """Fit the standardisation and the cut on training statistics ``S`` (n, 8)."""
+        """Fit the standardisation and the cut on training statistics ``S`` (n, 9)."""
         validate_parameter_constraints(self._parameter_constraints, self.get_params(),
                                        caller_name=type(self).__name__)
         names = list(STATISTICS)
@@ -421,7 +511,7 @@ class NoveltyDetector(BaseEstimator):
         return self
 
     def _z(self, S):
-        """Per statistic, how far beyond normal on its novel side(s); (n, 8)."""
+        """Per statistic, how far beyond normal on its novel side(s); (n, 9)."""
         d = S - self.center_
         return np.maximum(d / self.scale_high_, -d / self.scale_low_)
 

@@ -53,10 +53,12 @@ from tinyplaces.recognition.finetune import DEFAULT_FINE_TUNE
 from tinyplaces.recognition.novelty import (
     DEFAULT_QUANTILE,
     STATISTICS,
+    CodeNeighbours,
     NoveltyDetector,
     OrientationMLP,
     novelty_statistics,
     rotated_frames,
+    top_codes,
 )
 from tinyplaces.recognition.temporal import HMMFilter, check_lengths
 
@@ -313,6 +315,10 @@ class PlaceRecognizer(ClassifierMixin, TransformerMixin, BaseEstimator):
         novelty model's DBN learned). A model saved with the linear read-out before it
         holds that read-out's weights, ndarray of shape (n_hidden_1,), and scores with
         them; a model saved before either has none (its detector reads 7 statistics).
+    novelty_neighbours_ : CodeNeighbours
+        The novelty model's bank of DBN codes of the frames its DBN learned
+        (:class:`~tinyplaces.recognition.novelty.CodeNeighbours`, the ``neighbour``
+        statistic); a model saved before it has none (its detector reads 8 statistics).
     n_iter_ : int or ndarray of shape (1,)
         Iterations the classifier's solver ran (its ``n_iter_``; bounded by
         ``max_iter``). The DBN's epochs are ``n_iter``.
@@ -500,7 +506,8 @@ class PlaceRecognizer(ClassifierMixin, TransformerMixin, BaseEstimator):
         tiny = pipe[0].fit_transform(X)          # (n, 768), decoded once for both
         held = self._novelty_held_out(X, tiny)   # (n,) bool
         for name in ("novelty_", "novelty_dbn_", "novelty_whitening_",
-                     "novelty_orientation_", "classes_", "n_iter_"):
+                     "novelty_orientation_", "novelty_neighbours_", "classes_",
+                     "n_iter_"):
             if hasattr(self, name):   # a classifier of earlier features no longer applies
                 delattr(self, name)
         self._fit_alphabet(pipe, tiny[~held])
@@ -770,6 +777,10 @@ class PlaceRecognizer(ClassifierMixin, TransformerMixin, BaseEstimator):
         if "dbn" not in self.pipeline_.named_steps:
             self.novelty_dbn_ = self._make_dbn().fit(self._novelty_whiten(T))
         self.novelty_orientation_ = OrientationMLP(random_state=self.random_state).fit(T)
+        dbn = self._novelty_dbn()
+        first = dbn.layers_[0]._mean_hiddens(self._novelty_whiten(T).astype(
+            dbn.layers_[0].components_.dtype, copy=False))
+        self.novelty_neighbours_ = CodeNeighbours().fit(top_codes(dbn, first))
 
     def _novelty_whiten(self, T):
         if "whiten" in self.pipeline_.named_steps:
@@ -781,7 +792,8 @@ class PlaceRecognizer(ClassifierMixin, TransformerMixin, BaseEstimator):
 
     def _novelty_statistics(self, T, W=None):
         return novelty_statistics(T, self._novelty_whiten, self._novelty_dbn(), whitened=W,
-                                  orientation=getattr(self, "novelty_orientation_", None))
+                                  orientation=getattr(self, "novelty_orientation_", None),
+                                  neighbours=getattr(self, "novelty_neighbours_", None))
 
     def novelty_score(self, X):
         """How unlike the training frames each frame is (higher: less like them); frames
