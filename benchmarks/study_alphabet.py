@@ -169,14 +169,18 @@ def settings_of(base, overrides, mode):
 
 # -- the data ----------------------------------------------------------------------------
 
-def load_sim():
-    """Tiny images, labels, cells and sequence ids of the development world (seed 1)."""
+def load_sim(seed=1):
+    """Tiny images, labels, cells and sequence ids of a development world (the simulated
+    world of ``seed``: 1, or another one; never 0, the default world the README reports)."""
     from tinyplaces.datasets import load_cold
     from tinyplaces.experiments.protocol import cold_cells
     from tinyplaces.experiments.reproduce import simulated_world
     from tinyplaces.preprocessing.cache import cached_tiny_images
 
-    index = load_cold(simulated_world(random_state=1))
+    if seed == 0:
+        raise SystemExit("seed 0 is the default world the README reports: choose settings "
+                         "on the development worlds (seed 1, 2, ...)")
+    index = load_cold(simulated_world(random_state=seed))
     tiny, index = cached_tiny_images(index)
     return {"tiny": tiny, "labels": np.asarray(index["category"]), "cells": cold_cells(index),
             "sequence_ids": np.asarray(index["sequence_id"])}

@@ -16,7 +16,7 @@ threshold), the share of normal test frames called novel per illumination and po
 the orientation model's fit time and its score time per frame.
 
     python benchmarks/study_orientation.py [--settings paper,recommended]
-        [--candidates NAME,...] [--cache DIR] [--out benchmarks/results]
+        [--candidates NAME,...] [--cache DIR] [--out benchmarks/results] [--world-seed 2]
     python benchmarks/study_orientation.py --list
 
 The alphabet of each settings is trained once and saved under ``--cache`` (default
@@ -269,11 +269,22 @@ def library(P, seed=0, **kw):
     return lambda key: net.decision_function(P[f"T_{key}"])
 
 
+def ensemble(P, seeds=(0, 1, 2), **kw):
+    """The mean log-odds of OrientationMLPs from several random starts (still
+    antisymmetric: each is)."""
+    from tinyplaces.recognition.novelty import OrientationMLP
+
+    nets = [OrientationMLP(random_state=s, **kw).fit(P["T_fit"]) for s in seeds]
+    return lambda key: np.mean([n.decision_function(P[f"T_{key}"]) for n in nets], axis=0)
+
+
 CANDIDATES = {
     "none": (none_, {}),
     "OrientationMLP": (library, {}),
     "OrientationMLP seed 1": (library, {"seed": 1}),
     "OrientationMLP seed 2": (library, {"seed": 2}),
+    "OrientationMLP ensemble of 3": (ensemble, {}),
+    "OrientationMLP 64 hidden": (library, {"hidden": 64}),
     "OrientationMLP 1000 it": (library, {"max_iter": 1000}),
     "OrientationMLP 1000 frames": (library, {"max_frames": 1000}),
     "OrientationMLP 2000 frames": (library, {"max_frames": 2000}),
@@ -312,7 +323,7 @@ CANDIDATES = {
 # -- measuring ---------------------------------------------------------------------------
 
 def measure(P, name):
-    from tinyplaces.recognition.novelty import NoveltyDetector
+    from tinyplaces.recognition.novelty import STATISTICS, NoveltyDetector
 
     fn, kw = CANDIDATES[name]
     t0 = time.perf_counter()
@@ -324,7 +335,15 @@ def measure(P, name):
         cols[key] = score(key)
         if key == "test":
             per_frame_ms = 1e3 * (time.perf_counter() - t0) / len(cols[key])
-    S = {k: np.column_stack([P[f"S_{k}"][:, :7], cols[k]]) for k in cols}
+    # the candidate in the orientation column; the statistics after it as cached (an
+    # alphabet cached before they existed: zeros, i.e. absent)
+    k_or = list(STATISTICS).index("orientation")
+    S = {}
+    for k in cols:
+        cached = P[f"S_{k}"][:, :len(STATISTICS)]
+        S[k] = np.zeros((len(cached), len(STATISTICS)))
+        S[k][:, :cached.shape[1]] = cached
+        S[k][:, k_or] = cols[k]
     det = NoveltyDetector().fit(S["held"])
     novel_test = det.predict(S["test"])
     novel_fault = det.predict(S["fault"])
@@ -349,7 +368,7 @@ def measure(P, name):
         np.r_[np.zeros(len(cols["test"])), np.ones(int(up.sum()))],
         np.r_[cols["test"], cols["fault"][up]]))
     z = det._z(S["fault"][up])
-    row["upside_down_by_orientation"] = float((z[:, 7] > det.novelty_threshold_).mean())
+    row["upside_down_by_orientation"] = float((z[:, k_or] > det.novelty_threshold_).mean())
     row["upside_down_novel"] = float(novel_fault[up].mean())
     return row
 
@@ -386,14 +405,18 @@ def main(argv=None):
     ap.add_argument("--out", default="benchmarks/results")
     ap.add_argument("--force", action="store_true")
     ap.add_argument("--list", action="store_true")
+    ap.add_argument("--world-seed", type=int, default=1,
+                    help="the development world (1, or another; never 0)")
     a = ap.parse_args(argv)
     if a.list:
         print("\n".join(CANDIDATES))
         return
     cache = Path(a.cache or Path(os.environ.get("TINYPLACES_CACHE", ".")) / "study_orientation")
+    suffix = "" if a.world_seed == 1 else f"_seed{a.world_seed}"
+    cache = cache if a.world_seed == 1 else cache / f"seed{a.world_seed}"
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
-    js = out / "study_orientation.json"
+    js = out / f"study_orientation{suffix}.json"
     rows = json.loads(js.read_text()) if js.exists() else []
     names = list(CANDIDATES) if a.candidates is None else a.candidates.split(",")
     data = None
@@ -403,7 +426,7 @@ def main(argv=None):
 
             sys.path.insert(0, str(Path(__file__).parent))
             from study_alphabet import load_sim
-            data = load_sim()
+            data = load_sim(a.world_seed)
             data["other"] = load_other()
         P = prepare(data, settings, cache)
         for name in names:
@@ -415,7 +438,7 @@ def main(argv=None):
             rows.append(row)
             print(_table([row]).splitlines()[-1], flush=True)
             js.write_text(json.dumps(rows, indent=1))
-            (out / "study_orientation.md").write_text(_table(rows))
+            (out / f"study_orientation{suffix}.md").write_text(_table(rows))
 
 
 if __name__ == "__main__":
