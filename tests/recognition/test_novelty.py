@@ -164,6 +164,23 @@ def test_statistics_subset_ignores_the_others():
         det.score_samples(S[:, :3])
 
 
+def test_clipped_is_the_share_of_full_white_pixels_and_needs_five_percent():
+    t = np.full((3, 768), 0.5, np.float32)
+    t[1, :40] = 1.0                                     # 40 pixels at full white
+    t[2, :40] = 254 / 255                               # one level below: not clipped
+    S = novelty_statistics(t, whiten, DBN((4,), n_iter=1, random_state=0).fit(np.eye(768)))
+    np.testing.assert_allclose(S[:, NAMES.index("clipped")], [0, 40 / 768, 0])
+    # training frames that never clip: a few clipped pixels are not novel, a region is
+    rng = np.random.default_rng(6)
+    train = rng.standard_normal((1000, len(NAMES)))
+    train[:, NAMES.index("clipped")] = 0
+    det = NoveltyDetector().fit(train)
+    x = np.tile(np.median(train, axis=0), (2, 1))
+    x[:, NAMES.index("clipped")] = [20 / 768, 0.2]      # a lamp; an over-exposed wall
+    assert det._z(x)[:, NAMES.index("clipped")] == pytest.approx([20 / 768 / 0.05, 4])
+    assert det.predict(x).tolist() == [False, True]
+
+
 def test_constant_statistic_flags_any_change():
     S = np.random.default_rng(4).standard_normal((500, len(NAMES)))
     S[:, NAMES.index("mean")] = 0.4

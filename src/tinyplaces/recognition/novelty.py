@@ -28,6 +28,9 @@ Per frame, from its tiny image ``t`` (24 x 32, values in [0, 1]) and its whitene
                      a bank of the alphabet's training frames (:class:`CodeNeighbours`;
                      0 without one): far from every frame the DBN learned from, as a
                      room never seen is (Sun et al. 2022)
+    clipped          the share of the tiny image's pixels at full white (every camera
+                     pixel of the cell saturated): over-exposure clips whole regions,
+                     which the mean and contrast of a dark scene turned bright miss
 
 Roughness compares the detail at one pixel with the detail at two, whatever the contrast
 and the content: a sharp edge gives about log(1/2), a ramp (an edge blurred over several
@@ -93,7 +96,20 @@ STATISTICS = {
     "upright": "low",
     "orientation": "high",
     "neighbour": "high",
+    "clipped": "high",
 }
+
+# A tiny-image pixel counts as clipped at or above this (its cell's camera pixels all at
+# 255 of 8 bits, within half a level)
+_CLIPPED = 1 - 0.5 / 255
+
+# The least distance from the median to the reference quantile of some statistics: a
+# frame is not novel for clipping less than 5 % of its pixels (38 of 768) beyond what the
+# training frames clip. Over-exposed frames clip 19-31 % and more (1 % quantiles on the
+# photographs and the development world); normal simulated frames at most 1.3 % (99.9 %),
+# and at the 1 % floor first tried their sunny windows raised the cut for every other
+# fault (development world: upside-down 99.3 -> 98.4 %, motion smear 99.8 -> 98.7 %).
+_MIN_SCALE = {"clipped": 0.05}
 
 # Hidden units and L2 penalty of the orientation network (OrientationMLP); chosen on the
 # development world (see DEVELOPERS.md).
@@ -387,7 +403,7 @@ def novelty_statistics(tiny, whiten, dbn, whitened=None, orientation=None,
 
     Returns
     -------
-    ndarray of shape (n, 9), float64
+    ndarray of shape (n, 10), float64
     """
     flat = np.asarray(tiny, dtype=np.float32).reshape(-1, 768)            # (n, 768)
     n = len(flat)
@@ -412,8 +428,9 @@ def novelty_statistics(tiny, whiten, dbn, whitened=None, orientation=None,
     rough_x = np.log(detail(T[:, :, 1:] - T[:, :, :-1]) / detail(T[:, :, 2:] - T[:, :, :-2]))
     rough_y = np.log(detail(T[:, 1:] - T[:, :-1]) / detail(T[:, 2:] - T[:, :-2]))
     upright = (x @ _TOP_MINUS_BOTTOM) / np.sqrt(var)
+    clipped = np.count_nonzero(flat >= _CLIPPED, axis=1) / 768
     return np.column_stack([f1, upside, mean, 0.5 * np.log(var), rough_x, rough_y, upright,
-                            orient, near])
+                            orient, near, clipped])
 
 
 class NoveltyDetector(BaseEstimator):
@@ -452,7 +469,7 @@ class NoveltyDetector(BaseEstimator):
     >>> det = NoveltyDetector().fit(S)
     >>> float(det.predict(S).mean())             # novel training frames: 1 - quantile
     0.01
-    >>> bool(det.predict(S[:1] + [[9, 0, 0, 0, 0, 0, 0, 0, 0]])[0])   # a huge free energy
+    >>> bool(det.predict(S[:1] + [[9, 0, 0, 0, 0, 0, 0, 0, 0, 0]])[0])   # a huge free energy
     True
     """
 
@@ -480,7 +497,7 @@ class NoveltyDetector(BaseEstimator):
         return S
 
     def fit(self, S, y=None):
-        """Fit the standardisation and the cut on training statistics ``S`` (n, 9)."""
+        """Fit the standardisation and the cut on training statistics ``S`` (n, 10)."""
         validate_parameter_constraints(self._parameter_constraints, self.get_params(),
                                        caller_name=type(self).__name__)
         names = list(STATISTICS)
@@ -498,6 +515,7 @@ class NoveltyDetector(BaseEstimator):
         lo = center - np.array([np.quantile(S[:, k], t) for k, t in enumerate(tail)])
         # a statistic constant on the training frames: any change is novel (tiny scale)
         spread = np.maximum(np.abs(center), 1.0) * 1e-6
+        spread = np.maximum(spread, [_MIN_SCALE.get(n, 0.0) for n in names])
         hi, lo = np.maximum(hi, spread), np.maximum(lo, spread)
         for k, name in enumerate(names):
             side = STATISTICS[name] if name in used else "none"
@@ -511,7 +529,7 @@ class NoveltyDetector(BaseEstimator):
         return self
 
     def _z(self, S):
-        """Per statistic, how far beyond normal on its novel side(s); (n, 9)."""
+        """Per statistic, how far beyond normal on its novel side(s); (n, 10)."""
         d = S - self.center_
         return np.maximum(d / self.scale_high_, -d / self.scale_low_)
 

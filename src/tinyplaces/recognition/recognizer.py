@@ -318,7 +318,8 @@ class PlaceRecognizer(ClassifierMixin, TransformerMixin, BaseEstimator):
     novelty_neighbours_ : CodeNeighbours
         The novelty model's bank of DBN codes of the frames its DBN learned
         (:class:`~tinyplaces.recognition.novelty.CodeNeighbours`, the ``neighbour``
-        statistic); a model saved before it has none (its detector reads 8 statistics).
+        statistic); a model saved before it has none (its detector reads 8 statistics;
+        one saved before the ``clipped`` statistic reads 9).
     n_iter_ : int or ndarray of shape (1,)
         Iterations the classifier's solver ran (its ``n_iter_``; bounded by
         ``max_iter``). The DBN's epochs are ``n_iter``.
