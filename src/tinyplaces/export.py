@@ -6,6 +6,7 @@ The graph maps tiny images to room probabilities, exactly as
     tiny (n, 768) float32 in [0, 1]                       input "tiny"
       -> ZCA whitening        (x - mean) @ Z.T             Sub, MatMul
       -> DBN, per layer       sigmoid(v @ (W / sigma).T + c)  MatMul, Add, Sigmoid
+      (-> every layer's codes side by side, DBN(output="all")     Concat)
       -> scaling + softmax    softmax(h @ A + b)           MatMul, Add, Softmax
                                                            output "probabilities" (n, k)
 

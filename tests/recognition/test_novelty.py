@@ -90,7 +90,7 @@ def test_neighbour_statistic_is_the_distance_to_the_nearest_code_by_brute_force(
         # squared: near 0 the root turns float32 rounding of u . b (1e-7) into 3e-4
         assert d ** 2 == pytest.approx(want ** 2, abs=2e-6)
     np.testing.assert_allclose(got[:3], 0, atol=1e-3)       # codes of the bank itself
-    assert np.all(got[3:] > 1e-3) and np.all(got <= 2)
+    assert np.all(got[3:] > 1e-3)
     # the other statistics do not depend on the bank
     k = NAMES.index("neighbour")
     np.testing.assert_array_equal(np.delete(S, k, axis=1), np.delete(

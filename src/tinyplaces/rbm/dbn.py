@@ -171,7 +171,7 @@ class DBN(TransformerMixin, BaseEstimator):
         for rbm in self.layers_:
             H = rbm._mean_hiddens(H)
             codes.append(H)
-        return H if self.output == "top" or len(codes) == 1 else np.hstack(codes)
+        return np.hstack(codes) if self.output == "all" and len(codes) > 1 else H
 
     def __sklearn_tags__(self):
         tags = super().__sklearn_tags__()

@@ -180,7 +180,8 @@ class CodeNeighbours(BaseEstimator):
     """How far a frame's DBN code is from every code of the frames the DBN learned from.
 
     Fitted on the top-layer codes ``c`` (hidden probabilities) of the alphabet's training
-    frames: each code is standardised (the bank's mean and standard deviation per unit)
+    frames: each code is standardised (the mean and standard deviation per unit of all
+    those frames' codes)
     and scaled to unit length, ``u = z / |z|``; at most ``max_frames`` of them, evenly
     spaced, are kept as the bank ``B``. A frame's statistic is the Euclidean distance from
     its ``u`` to the nearest ``b`` of the bank, ``sqrt(2 - 2 max_b u . b)`` (0: a code of

@@ -197,7 +197,8 @@ class PlaceRecognizer(ClassifierMixin, TransformerMixin, BaseEstimator):
         the confidence threshold does not apply and :meth:`predict` answers the class of
         largest margin.
     features : {"dbn", "pixels", "cnn"}, default="dbn"
-        ``"dbn"``: the classifier sees the DBN's top-layer activations (128 by default);
+        ``"dbn"``: the classifier sees the DBN's activations (with ``dbn_params=None``
+        both layers' side by side, 512 + 128 = 640; the paper's, the top layer's 128);
         ``"pixels"``: it sees the 768 whitened pixels (the baseline without DBN);
         ``"cnn"``: a small convolutional network learns features and classifier together
         from the tiny images (needs PyTorch, the ``torch`` extra; ``head`` must be
@@ -214,9 +215,10 @@ class PlaceRecognizer(ClassifierMixin, TransformerMixin, BaseEstimator):
         ``{"layer_params": [{"learning_rate": 0.002}, {"learning_rate": 0.02}]}``. None
         means the recommended first layer (learning rate 0.01, sparsity target 0.05 at
         cost 0.5, L1 weight decay 0.005; see ``RECOMMENDED``) under the DBN's defaults
-        for the layers above (:func:`default_dbn_params`); ``{}`` the
-        DBN's own defaults, which are the paper's (learning rate 0.002, weight decay
-        0.0002, momentum).
+        for the layers above, and every layer's codes as the features (``output="all"``;
+        :func:`default_dbn_params`); ``{}`` the DBN's own defaults, which are the
+        paper's (learning rate 0.002, weight decay 0.0002, momentum, the top layer's
+        codes alone: ``output="top"``).
     cnn_params : dict or None, default=None
         Keyword arguments of :class:`tinyplaces.recognition.cnn.TinyCNN` with
         ``features="cnn"`` (its defaults otherwise), e.g. ``{"n_epochs": 60}``;
