@@ -297,3 +297,67 @@ def test_a_killed_save_s_temporary_file_is_removed_by_the_next_save(tmp_path):
     mine.write_bytes(b"being written")
     save(rbm, model)
     assert litter(model.parent, model.name) == [mine.name]
+
+
+def test_a_model_saved_before_both_layers_codes_and_the_last_two_statistics_loads_as_it_was(
+        tmp_path):
+    """A file written before ``DBN(output=...)``, the ``neighbour`` and the ``clipped``
+    statistics (rewritten here as that version wrote it): its DBN reads the top layer, it
+    has no neighbour bank, and its 8-statistic detector scores the first 8 columns."""
+    from safetensors import safe_open
+    from safetensors.numpy import save as st_save
+
+    from tinyplaces import PlaceRecognizer
+    from tinyplaces.recognition.recognizer import default_dbn_params
+
+    rng = np.random.default_rng(1)
+    protos = rng.random((3, 6, 8))
+    X = np.concatenate([np.clip(np.kron(p, np.ones((4, 4))) + 0.2 * rng.standard_normal(
+        (400, 24, 32)), 0, 1) for p in protos]).reshape(-1, 768).astype(np.float32)
+    y = np.repeat(["CR", "KT", "PA"], 400)
+    top = {"layer_params": default_dbn_params(2)["layer_params"]}    # output="top"
+    rec = PlaceRecognizer(hidden_layer_sizes=(24, 12), n_iter=2, dbn_params=top,
+                          whitening_params={"epsilon": 0.1, "unit_variance": True},
+                          random_state=0).fit(X, y)
+    path = save(rec, tmp_path / "new.safetensors")
+    with safe_open(str(path), framework="np") as f:
+        meta, arrays = f.metadata(), {k: f.get_tensor(k) for k in f.keys()}
+    tree = json.loads(meta["tree"])
+    done = set()
+
+    def older(node):
+        if isinstance(node, dict):
+            kind = node.get("__estimator__", "")
+            if kind.endswith(".DBN"):
+                del node["params"]["__dict__"]["output"]
+                done.add("output")
+            elif kind.endswith(".PlaceRecognizer"):
+                del node["fitted"]["__dict__"]["novelty_neighbours_"]
+                done.add("bank")
+            elif kind.endswith(".NoveltyDetector"):
+                fitted = node["fitted"]["__dict__"]
+                for name in ("center_", "scale_high_", "scale_low_"):
+                    key = fitted[name]["__array__"]
+                    arrays[key] = arrays[key][:8]
+                fitted["statistic_names_"] = fitted["statistic_names_"][:8]
+                done.add("detector")
+            for value in node.values():
+                older(value)
+        elif isinstance(node, list):
+            for value in node:
+                older(value)
+
+    older(tree)
+    assert done == {"output", "bank", "detector"}
+    meta["tree"] = json.dumps(tree, separators=(",", ":"))
+    meta["sha256"] = _digest(meta["tree"], arrays)
+    (tmp_path / "old.safetensors").write_bytes(st_save(arrays, metadata=meta))
+    old = load(tmp_path / "old.safetensors")
+    assert old.pipeline_.named_steps["dbn"].output == "top"
+    assert not hasattr(old, "novelty_neighbours_") and len(old.novelty_.center_) == 8
+    np.testing.assert_array_equal(old.predict_proba(X[:50]), rec.predict_proba(X[:50]))
+    S = old._novelty_statistics(X[:50])                     # all columns; the bank's 0
+    assert np.all(S[:, 8] == 0)
+    np.testing.assert_allclose(old.novelty_score(X[:50]),
+                               old.novelty_._z(S[:, :8]).max(axis=1))
+    assert old.predict(X[:5], novelty=True).shape == (5,)
