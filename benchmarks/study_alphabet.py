@@ -203,6 +203,15 @@ def load_photos(root="../shared/data/places365-rooms"):
 LOADERS = {"sim": load_sim, "photos": load_photos}
 
 
+def write_study(results, out, name):
+    """Write ``results`` as ``<out>/<name>.json`` (the folder made if missing) and say
+    where."""
+    path = Path(out) / f"{name}.json"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(results, indent=1))
+    print(f"wrote {path}")
+
+
 def load_flat(name):
     """``LOADERS[name]``'s data as (tiny (n, 768) float32 in [0, 1], labels, cells, the
     rows the alphabet learns from: at most 10,000 of the cells' training frames)."""

@@ -23,7 +23,6 @@ Writes ``study_flip_<data>_seed<seed>.json``.
 """
 
 import argparse
-import json
 import sys
 import time
 from pathlib import Path
@@ -72,7 +71,7 @@ def main(argv=None):
     ap.add_argument("--out", default="benchmarks/results")
     args = ap.parse_args(argv)
 
-    from study_alphabet import load_flat
+    from study_alphabet import load_flat, write_study
 
     from tinyplaces.preprocessing import ZCAWhitening, mirror_images
     from tinyplaces.recognition.recognizer import DEFAULT_WHITENING, PlaceRecognizer
@@ -100,11 +99,7 @@ def main(argv=None):
     results["pixels"] = _accuracies(P, zca.transform(mirrored), y, cells, P[rows])
     print(f"pixels: softmax {100 * results['pixels']['plain']:.1f} %, with mirror images "
           f"{100 * results['pixels']['head_flip']:.1f} %")
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    path = out / f"study_flip_{args.data}_seed{args.seed}.json"
-    path.write_text(json.dumps(results, indent=1))
-    print(f"wrote {path}")
+    write_study(results, args.out, f"study_flip_{args.data}_seed{args.seed}")
 
 
 if __name__ == "__main__":

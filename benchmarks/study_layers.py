@@ -21,7 +21,6 @@ Writes ``study_layers_<data>_seed<seed>.json``.
 """
 
 import argparse
-import json
 import sys
 import time
 from pathlib import Path
@@ -41,7 +40,7 @@ def main(argv=None):
     args = ap.parse_args(argv)
 
     from sklearn.preprocessing import StandardScaler
-    from study_alphabet import load_flat
+    from study_alphabet import load_flat, write_study
 
     from tinyplaces.preprocessing import ZCAWhitening, mirror_images
     from tinyplaces.recognition.recognizer import DEFAULT_WHITENING, PlaceRecognizer, make_head
@@ -78,11 +77,7 @@ def main(argv=None):
             results["accuracy"][f"{name} C={C:g}"] = float(np.mean(accs))
             print(f"{args.data} seed {args.seed}: {name}, C={C:g}: "
                   f"{100 * np.mean(accs):.1f} %", flush=True)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    path = out / f"study_layers_{args.data}_seed{args.seed}.json"
-    path.write_text(json.dumps(results, indent=1))
-    print(f"wrote {path}")
+    write_study(results, args.out, f"study_layers_{args.data}_seed{args.seed}")
 
 
 if __name__ == "__main__":

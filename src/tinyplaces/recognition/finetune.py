@@ -78,7 +78,7 @@ class FineTuneNetwork:
 
     def __init__(self, dbn, scaler, head, C, dtype=np.float32):
         self.layers = dbn.layers_
-        self.all_layers = getattr(dbn, "output", "top") == "all" and len(self.layers) > 1
+        self.all_layers = dbn.output == "all" and len(self.layers) > 1
         self.dtype = np.dtype(dtype)
         self.C = float(C)
         self.fixed = []   # per layer the _Params arrays that are not trained (b, sigma)

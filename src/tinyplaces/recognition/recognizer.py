@@ -758,7 +758,7 @@ class PlaceRecognizer(ClassifierMixin, TransformerMixin, BaseEstimator):
         W = self._whiten(T) if W is None else W                   # (n, 768)
         H = W
         for _, step in self.pipeline_.steps[2:-2]:                # the DBN, if any
-            H = step._codes(H)     # (n, 640); W is ours, float32, so no validation
+            H = step._codes(H)     # (n, d); W is ours, float32, so no validation
         A, b = self._scaled_head(self._head())
         z = H @ A + b                                             # (n, n_classes) logits
         if z.shape[1] == 1:  # two rooms: one logit z; softmax([0, z]) = [1 - p, p]
