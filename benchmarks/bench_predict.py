@@ -162,8 +162,9 @@ def main():
         for p in paths:
             t0 = time.perf_counter()
             tiny = rec.tiny_images([p])
-            novel = rec.is_novel(tiny)[0]
-            posterior = rec.hmm_.update(rec.predict_proba(tiny)[0], novel=novel)
+            P, novel = rec.proba_and_novelty(tiny)
+            novel = novel[0]
+            posterior = rec.hmm_.update(P[0], novel=novel)
             "novel" if novel else decide(posterior[None], rec.classes_)[0]
             loop_nov.append(time.perf_counter() - t0)
 

@@ -224,6 +224,26 @@ def load_flat(name):
     return tiny, np.asarray(d["labels"]), d["cells"], _alphabet_rows(d["cells"], 10000)
 
 
+def recommended_alphabet(name, seed, backend="torch"):
+    """The recommended alphabet (``PlaceRecognizer()``'s whitening and DBN, learned on the
+    alphabet's frames and their mirror images, as ``augment="flip"`` does) of the data
+    ``name``, DBN ``random_state=seed``: a dict of ``tiny``, ``y``, ``cells``, ``rows``
+    (as :func:`load_flat`), ``mirrored`` (every frame's mirror image), ``zca``, ``dbn``
+    and ``fit_s`` (the DBN's training time)."""
+    from tinyplaces.preprocessing import ZCAWhitening, mirror_images
+    from tinyplaces.recognition.recognizer import DEFAULT_WHITENING, PlaceRecognizer
+
+    tiny, y, cells, rows = load_flat(name)
+    mirrored = mirror_images(tiny)
+    A = np.concatenate([tiny[rows], mirrored[rows]])
+    zca = ZCAWhitening(**DEFAULT_WHITENING).fit(A)
+    t0 = time.perf_counter()
+    dbn = PlaceRecognizer(backend=backend, random_state=seed)._make_dbn()
+    dbn.fit(zca.transform(A))
+    return {"tiny": tiny, "y": y, "cells": cells, "rows": rows, "mirrored": mirrored,
+            "zca": zca, "dbn": dbn, "fit_s": time.perf_counter() - t0}
+
+
 # -- one measurement -------------------------------------------------------------------
 
 def measure(data, s, filters_path=None):

@@ -22,7 +22,6 @@ Writes ``study_layers_<data>_seed<seed>.json``.
 
 import argparse
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -40,20 +39,14 @@ def main(argv=None):
     args = ap.parse_args(argv)
 
     from sklearn.preprocessing import StandardScaler
-    from study_alphabet import load_flat, write_study
+    from study_alphabet import recommended_alphabet, write_study
 
-    from tinyplaces.preprocessing import ZCAWhitening, mirror_images
-    from tinyplaces.recognition.recognizer import DEFAULT_WHITENING, PlaceRecognizer, make_head
+    from tinyplaces.recognition.recognizer import make_head
 
-    tiny, y, cells, rows = load_flat(args.data)
-    mirrored = mirror_images(tiny)
-    A = np.concatenate([tiny[rows], mirrored[rows]])
-    zca = ZCAWhitening(**DEFAULT_WHITENING).fit(A)
-    t0 = time.perf_counter()
-    dbn = PlaceRecognizer(backend=args.backend, random_state=args.seed)._make_dbn()
-    dbn.fit(zca.transform(A))
-    fit_s = time.perf_counter() - t0
-    first, top = dbn.layers_
+    a = recommended_alphabet(args.data, args.seed, args.backend)
+    tiny, y, cells, rows, mirrored, zca, fit_s = (
+        a[k] for k in ("tiny", "y", "cells", "rows", "mirrored", "zca", "fit_s"))
+    first, top = a["dbn"].layers_
 
     def codes(T):
         h1 = first.transform(zca.transform(T).astype(np.float32))

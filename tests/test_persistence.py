@@ -302,8 +302,9 @@ def test_a_killed_save_s_temporary_file_is_removed_by_the_next_save(tmp_path):
 def test_a_model_saved_before_both_layers_codes_and_the_last_two_statistics_loads_as_it_was(
         tmp_path):
     """A file written before ``DBN(output=...)``, the ``neighbour`` and the ``clipped``
-    statistics (rewritten here as that version wrote it): its DBN reads the top layer, it
-    has no neighbour bank, and its 8-statistic detector scores the first 8 columns."""
+    statistics and ``NoveltyDetector(below_cut=...)`` (rewritten here as that version
+    wrote it): its DBN reads the top layer, it has no neighbour bank, and its
+    8-statistic detector scores the first 8 columns by their max, as it did."""
     from safetensors import safe_open
     from safetensors.numpy import save as st_save
 
@@ -340,6 +341,7 @@ def test_a_model_saved_before_both_layers_codes_and_the_last_two_statistics_load
                     key = fitted[name]["__array__"]
                     arrays[key] = arrays[key][:8]
                 fitted["statistic_names_"] = fitted["statistic_names_"][:8]
+                del fitted["below_cut_"], node["params"]["__dict__"]["below_cut"]
                 done.add("detector")
             for value in node.values():
                 older(value)

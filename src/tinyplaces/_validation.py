@@ -22,7 +22,7 @@ from sklearn.utils._param_validation import (
 from tinyplaces.exceptions import InputError
 
 __all__ = ["Integral", "Interval", "InvalidParameterError", "Options", "ParameterError",
-           "Real", "StrOptions", "validate_parameter_constraints"]
+           "Real", "StrOptions", "check_fitted", "validate_parameter_constraints"]
 
 
 class ParameterError(InputError, InvalidParameterError):
@@ -38,3 +38,14 @@ def validate_parameter_constraints(constraints, params, caller_name):
         _sklearn_validate(constraints, params, caller_name=caller_name)
     except InvalidParameterError as exc:
         raise ParameterError(str(exc)) from None
+
+
+def check_fitted(estimator, attribute):
+    """scikit-learn's ``check_is_fitted(estimator, attribute)`` (its ``NotFittedError``
+    and message when ``attribute`` is missing), without its lookups of the estimator's
+    tags when it is there: a robot's one-frame call makes seven such checks, which cost
+    more than the frame's whole classifier."""
+    if not hasattr(estimator, attribute):
+        from sklearn.utils.validation import check_is_fitted
+
+        check_is_fitted(estimator, attribute)

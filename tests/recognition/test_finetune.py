@@ -140,6 +140,11 @@ def test_recognizer_fine_tune_is_seeded_and_leaves_the_novelty_model_generative(
     np.testing.assert_array_equal(a.novelty_score(X), plain.novelty_score(X))
     np.testing.assert_array_equal(a.novelty_dbn_.layers_[0].components_,
                                   plain.pipeline_.named_steps["dbn"].layers_[0].components_)
+    # the tuned DBN is not the novelty model's: the one-pass path codes the frames twice
+    assert plain._novelty_shares_dbn() and not a._novelty_shares_dbn()
+    P, novel = a.proba_and_novelty(X)
+    np.testing.assert_array_equal(P, a.predict_proba(X))
+    np.testing.assert_array_equal(novel, a.is_novel(X))
     # a second fit_head starts again from the generative DBN, not from the tuned one
     a.fit_head(X, y)
     np.testing.assert_array_equal(a.predict_proba(X), b.predict_proba(X))

@@ -120,7 +120,7 @@ def test_uniform_frame_is_finite_and_very_low_contrast(dbn):
 def test_detector_standardises_each_side_by_its_quantiles():
     rng = np.random.default_rng(0)
     S = rng.standard_normal((2001, len(NAMES)))
-    det = NoveltyDetector(reference_quantile=0.9).fit(S)
+    det = NoveltyDetector(reference_quantile=0.9, below_cut="max").fit(S)
     k_high, k_both, k_low = (NAMES.index(n) for n in ("free_energy", "mean", "upright"))
     med = np.median(S, axis=0)
     hi = np.quantile(S, 0.9, axis=0) - med
@@ -149,7 +149,36 @@ def test_cut_is_the_quantile_of_training_scores():
     S = np.random.default_rng(2).standard_normal((5000, len(NAMES)))
     det = NoveltyDetector(quantile=0.95).fit(S)
     assert det.predict(S).mean() == pytest.approx(0.05, abs=1e-3)
-    assert det.novelty_threshold_ == pytest.approx(np.quantile(det.score_samples(S), 0.95))
+    assert det.novelty_threshold_ == pytest.approx(np.quantile(det._z(S).max(axis=1), 0.95))
+
+
+def test_frames_under_the_cut_are_ranked_by_the_sum_and_decided_by_the_max():
+    """below_cut="sum": the decisions are the max rule's on every frame; novel frames
+    score their largest z, the others tau t / (1 + t) with t the sum of their z."""
+    rng = np.random.default_rng(4)
+    S = rng.standard_normal((3000, len(NAMES)))
+    test = rng.standard_normal((2000, len(NAMES))) * rng.choice([1, 2, 4], (2000, 1))
+    by_sum = NoveltyDetector().fit(S)
+    by_max = NoveltyDetector(below_cut="max").fit(S)
+    assert by_sum.novelty_threshold_ == by_max.novelty_threshold_
+    np.testing.assert_array_equal(by_sum.predict(test), by_max.predict(test))
+    tau, Z = by_sum.novelty_threshold_, by_sum._z(test)
+    score, novel = by_sum.score_samples(test), by_sum.predict(test)
+    assert 0.2 < novel.mean() < 0.9                          # both kinds are tested
+    np.testing.assert_array_equal(score[novel], Z[novel].max(axis=1))
+    t = Z[~novel].sum(axis=1)                                # z >= 0 on every statistic
+    assert (Z >= 0).all()
+    np.testing.assert_allclose(score[~novel], tau * t / (1 + t))
+    assert score[~novel].max() < tau < score[novel].min()
+    # a frame a little off on every statistic outranks one off on a single statistic
+    # by more than any of the first frame's, both under the cut
+    med = np.median(S, axis=0)
+    hi = np.quantile(S, 0.99, axis=0) - med
+    many, one = med + 0.5 * hi, med.copy()
+    one[NAMES.index("free_energy")] += 0.9 * hi[NAMES.index("free_energy")]
+    s_many, s_one = by_sum.score_samples(np.stack([many, one]))
+    m_many, m_one = by_max.score_samples(np.stack([many, one]))
+    assert s_one < s_many < tau and m_many < m_one < tau
 
 
 def test_statistics_subset_ignores_the_others():
@@ -298,6 +327,7 @@ def test_detector_of_fewer_statistics_scores_the_first_ones():
     for name in ("center_", "scale_high_", "scale_low_"):
         setattr(old, name, getattr(old, name)[:-1])
     old.statistic_names_ = NAMES[:-1]
+    del old.below_cut_                              # and before below_cut: the max rule
     S[:, -1] = 1e6                                  # the missing statistic: ignored
     got = old.score_samples(S)
     np.testing.assert_allclose(got, full._z(S)[:, :-1].max(axis=1))

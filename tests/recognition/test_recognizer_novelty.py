@@ -101,10 +101,32 @@ def test_temporal_filter_skips_novel_frames(calibrated):
     novel = rec.is_novel(frames)
     assert novel[10:15].all()
     want = rec.hmm_.predict_proba(rec.predict_proba(frames), novel=novel)
-    np.testing.assert_allclose(rec.predict_sequence_proba(frames, novelty=True), want)
+    # to float32 rounding: with novelty on the frames and their rotated copies are coded
+    # by the DBN in one product
+    np.testing.assert_allclose(rec.predict_sequence_proba(frames, novelty=True), want,
+                               rtol=0, atol=1e-6)
     dec = rec.predict(frames, temporal=True, novelty=True)
     assert (dec[10:15] == "novel").all()
     np.testing.assert_array_equal(dec[~novel], decide(want, rec.classes_)[~novel])
+
+
+def test_proba_and_novelty_is_predict_proba_and_is_novel_at_once(calibrated):
+    """The shared path (whitened and coded once) against the two calls: the same novel
+    frames, probabilities to float32 rounding; and its share really is the DBN's codes
+    (the classifier's own features of the frames)."""
+    rec, X, _, _ = calibrated
+    frames = X[:30].copy()
+    frames[5:8] = 0.0                                     # a covered lens
+    assert rec._novelty_shares_dbn()
+    P, novel = rec.proba_and_novelty(frames)
+    np.testing.assert_array_equal(novel, rec.is_novel(frames))
+    assert novel[5:8].all() and not novel.all()
+    np.testing.assert_allclose(P, rec.predict_proba(frames), rtol=0, atol=1e-6)
+    for one in range(3):                                  # one frame at a time, as a robot
+        p1, n1 = rec.proba_and_novelty(frames[one:one + 1])
+        np.testing.assert_allclose(p1, rec.predict_proba(frames[one:one + 1]), atol=1e-6)
+        assert n1.tolist() == [novel[one]]
+    assert rec.predict(frames, novelty=True)[5:8].tolist() == ["novel"] * 3
 
 
 def test_novelty_under_the_svm_head_and_without_dbn():

@@ -492,6 +492,12 @@ def tiny_images(items, *, fast=True, n_jobs=None, backend="threads", chunk_size=
          "chunk_size": [Interval(Integral, 1, None, closed="left")], "verbose": ["verbose"]},
         {"fast": fast, "n_jobs": n_jobs, "backend": backend, "chunk_size": chunk_size,
          "verbose": verbose}, caller_name="tiny_images")
+    return _tiny_images(items, fast, n_jobs, backend, chunk_size, verbose)
+
+
+def _tiny_images(items, fast, n_jobs, backend="threads", chunk_size=256, verbose=0):
+    """:func:`tiny_images` with its arguments checked already (``TinyImages`` checks
+    its parameters once, not on each of a robot's one-frame calls)."""
     items = list(items)
     n = len(items)
     images = np.zeros((n, HEIGHT, WIDTH), dtype=np.uint8)

@@ -31,7 +31,7 @@ from tinyplaces._validation import Integral, StrOptions
 from tinyplaces.datasets import FrameIndex
 from tinyplaces.datasets._sources import warn_skipped
 from tinyplaces.exceptions import InputError
-from tinyplaces.preprocessing.tiny import HEIGHT, WIDTH, tiny_frame, tiny_images
+from tinyplaces.preprocessing.tiny import HEIGHT, WIDTH, _tiny_images, tiny_frame
 
 __all__ = ["TinyImages", "as_locations"]
 
@@ -250,7 +250,7 @@ class TinyImages(TransformerMixin, BaseEstimator):
         ndarray of shape (n, 768), float32
             One row per frame (per readable frame with ``on_error="skip"``).
         """
-        self._validate_params()
+        self._check_params()
         if hasattr(X, "images") and hasattr(X, "index"):  # a TinyStore
             X = X.images
         if sparse.issparse(X):
@@ -262,8 +262,7 @@ class TinyImages(TransformerMixin, BaseEstimator):
         if items is None:
             self.skipped_ = []
             return _from_arrays(X)
-        images, errors = tiny_images(items, fast=self.fast, n_jobs=self.n_jobs,
-                                     verbose=self.verbose)
+        images, errors = _tiny_images(items, self.fast, self.n_jobs, verbose=self.verbose)
         if errors and self.on_error == "raise":
             pos, reason = errors[0]
             source, member = items[pos]
@@ -280,6 +279,14 @@ class TinyImages(TransformerMixin, BaseEstimator):
                                   "reason": reason})
         warn_skipped(self.skipped_)
         return _from_tiny(images[keep].reshape(-1, N_PIXELS))
+
+    def _check_params(self):
+        """``fit``'s check of the parameters, skipped while they are those last checked
+        (on a robot's one-frame calls the check cost a tenth of the frame's decode)."""
+        params = (self.fast, self.n_jobs, self.on_error, self.verbose)
+        if getattr(self, "_checked_params", None) != params:
+            self._validate_params()
+            self._checked_params = params
 
     def __sklearn_tags__(self):
         tags = super().__sklearn_tags__()

@@ -171,7 +171,12 @@ class DBN(TransformerMixin, BaseEstimator):
         for rbm in self.layers_:
             H = rbm._mean_hiddens(H)
             codes.append(H)
-        return np.hstack(codes) if self.output == "all" and len(codes) > 1 else H
+        return self._joined(codes)
+
+    def _joined(self, codes):
+        """The features of ``output`` from every layer's hidden probabilities ``codes``
+        (a list, first layer first)."""
+        return np.hstack(codes) if self.output == "all" and len(codes) > 1 else codes[-1]
 
     def __sklearn_tags__(self):
         tags = super().__sklearn_tags__()

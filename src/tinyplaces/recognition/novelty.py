@@ -44,11 +44,23 @@ frames at 1)::
 
     z_k = (s_k - median_k) / (q_k - median_k)     q_k its reference quantile on that side
 
-and scores a frame by its most unusual statistic, ``score = max_k z_k``. The cut
-``novelty_threshold_`` is the ``quantile`` of the training frames' scores: about ``1 -
-quantile`` of frames like the training frames are called novel. It needs no labels and
-no classifier: the DBN serves as the density model of normal frames whatever classifies
-them.
+and decides by a frame's most unusual statistic: the frame is novel when ``m = max_k
+z_k`` exceeds the cut ``novelty_threshold_ = tau``, the ``quantile`` of the training
+frames' ``m``: about ``1 - quantile`` of frames like the training frames are called
+novel, and a camera fault that drives any one statistic far out is caught by it. The
+score (``below_cut="sum"``, the default) is ``m`` for those frames; the frames under the
+cut are ranked by all their statistics' evidence at once, ``t = sum_k z_k`` (each ``z_k
+>= 0``), squashed under the cut::
+
+    score = m                        if m > tau       (novel)
+            tau * t / (1 + t)        otherwise        (< tau: never novel)
+
+so that the decisions are the max rule's whatever the ranking, while a room never seen,
+which moves several statistics a little rather than one a lot, ranks above the known
+frames that are unusual by one statistic only (leaving one room out on the development
+world, AUROC 0.80 against 0.76 for ``m``; see DEVELOPERS.md). ``below_cut="max"``
+scores ``m`` throughout. It needs no labels and no classifier: the DBN serves as the
+density model of normal frames whatever classifies them.
 
 References
 ----------
@@ -73,13 +85,18 @@ from sklearn.utils import check_random_state
 from sklearn.utils.validation import check_is_fitted
 from threadpoolctl import threadpool_limits
 
-from tinyplaces._validation import Interval, validate_parameter_constraints
+from tinyplaces._validation import (
+    Interval,
+    StrOptions,
+    check_fitted,
+    validate_parameter_constraints,
+)
 from tinyplaces.exceptions import InputError
 
 __all__ = ["DEFAULT_QUANTILE", "NEIGHBOUR_BANK", "ORIENTATION_ALPHA", "ORIENTATION_HIDDEN",
            "STATISTICS", "ClassMahalanobis", "CodeNeighbours", "NoveltyDetector",
-           "OrientationMLP", "energy_score", "novelty_statistics", "rotated_frames",
-           "top_codes"]
+           "OrientationMLP", "energy_score", "layer_codes", "novelty_statistics",
+           "rotated_frames", "top_codes"]
 
 # The share of training frames kept as normal; chosen on the development world and the
 # photographs' train split (see DEVELOPERS.md).
@@ -167,13 +184,19 @@ def _orientation_pairs(flat, whiten, dbn, whitened=None):
     return H[:n] - H[n:], F, H[:n]
 
 
+def layer_codes(dbn, first):
+    """Every layer's hidden probabilities of a DBN (or a list of its layers), given the
+    first layer's ``first`` (n, n_1): a list ``[first, ..., top]``."""
+    codes = [first]
+    for layer in getattr(dbn, "layers_", dbn)[1:]:
+        codes.append(layer._mean_hiddens(codes[-1]))
+    return codes
+
+
 def top_codes(dbn, first):
     """The top layer's hidden probabilities of a DBN (or a list of its layers), given the
     first layer's ``first`` (n, n_1); (n, n_top)."""
-    H = first
-    for layer in getattr(dbn, "layers_", dbn)[1:]:
-        H = layer._mean_hiddens(H)
-    return H
+    return layer_codes(dbn, first)[-1]
 
 
 class CodeNeighbours(BaseEstimator):
@@ -226,11 +249,13 @@ class CodeNeighbours(BaseEstimator):
 
     def _unit(self, C):
         Z = (np.asarray(C, dtype=np.float64) - self.mean_) / self.scale_
-        return Z / np.maximum(np.linalg.norm(Z, axis=1, keepdims=True), 1e-12)
+        norm = np.sqrt(np.einsum("ni,ni->n", Z, Z))
+        Z /= np.maximum(norm, 1e-12)[:, None]
+        return Z
 
     def distance(self, codes):
         """Distance from each code (n, n_units) to the nearest code of the bank; (n,)."""
-        check_is_fitted(self, "bank_")
+        check_fitted(self, "bank_")
         U = self._unit(codes).astype(np.float32)
         out = np.empty(len(U))
         for s in range(0, len(U), 2048):          # (2048, n_bank) similarities at a time
@@ -242,9 +267,11 @@ class CodeNeighbours(BaseEstimator):
 def _standardised(flat):
     """Each frame less its mean, over its standard deviation (floored), (n, 768)."""
     x = np.asarray(flat, dtype=np.float64)
-    mean = x.mean(axis=1, keepdims=True)
-    var = np.maximum(x.var(axis=1, keepdims=True), _VAR_FLOOR)
-    return (x - mean) / np.sqrt(var)
+    d = x - x.mean(axis=1, keepdims=True)
+    # the variance as one product (np.var makes five passes; this is on every frame)
+    var = np.maximum(np.einsum("ni,ni->n", d, d) / x.shape[1], _VAR_FLOOR)
+    d /= np.sqrt(var)[:, None]
+    return d
 
 
 class OrientationMLP(BaseEstimator):
@@ -364,7 +391,7 @@ class OrientationMLP(BaseEstimator):
     def decision_function(self, tiny):
         """``s(t)`` of each frame: the log-odds that it is the upside-down one of the
         pair {t, rot t}; shape (n,)."""
-        check_is_fitted(self, "coef_output_")
+        check_fitted(self, "coef_output_")
         flat = np.asarray(tiny, dtype=np.float32).reshape(-1, 768)
         # W x' = (W rotated) x: one product with both, computed once and kept
         cache = getattr(self, "_both", None)
@@ -406,10 +433,19 @@ def novelty_statistics(tiny, whiten, dbn, whitened=None, orientation=None,
     -------
     ndarray of shape (n, 10), float64
     """
+    return _statistics_and_codes(tiny, whiten, dbn, whitened, orientation, neighbours)[0]
+
+
+def _statistics_and_codes(tiny, whiten, dbn, whitened=None, orientation=None,
+                          neighbours=None):
+    """:func:`novelty_statistics`, and the DBN's :func:`layer_codes` of the frames (with a
+    neighbour bank; else the first layer's alone), which the classifier reads when the
+    novelty model's DBN is its own."""
     flat = np.asarray(tiny, dtype=np.float32).reshape(-1, 768)            # (n, 768)
     n = len(flat)
     D, F, H1 = _orientation_pairs(flat, whiten, dbn, whitened)
-    near = np.zeros(n) if neighbours is None else neighbours.distance(top_codes(dbn, H1))
+    codes = [H1] if neighbours is None else layer_codes(dbn, H1)
+    near = np.zeros(n) if neighbours is None else neighbours.distance(codes[-1])
     f1, upside = F[:n], F[:n] - F[n:]
     if orientation is None:
         orient = np.zeros(n)
@@ -430,8 +466,11 @@ def novelty_statistics(tiny, whiten, dbn, whitened=None, orientation=None,
     rough_y = np.log(detail(T[:, 1:] - T[:, :-1]) / detail(T[:, 2:] - T[:, :-2]))
     upright = (x @ _TOP_MINUS_BOTTOM) / np.sqrt(var)
     clipped = np.count_nonzero(flat >= _CLIPPED, axis=1) / 768
-    return np.column_stack([f1, upside, mean, 0.5 * np.log(var), rough_x, rough_y, upright,
-                            orient, near, clipped])
+    S = np.empty((n, len(STATISTICS)))
+    for k, column in enumerate((f1, upside, mean, 0.5 * np.log(var), rough_x, rough_y,
+                                upright, orient, near, clipped)):
+        S[:, k] = column
+    return S, codes
 
 
 class NoveltyDetector(BaseEstimator):
@@ -450,6 +489,11 @@ class NoveltyDetector(BaseEstimator):
         statistic uses ``(1 + reference_quantile) / 2`` and its complement.
     statistics : list of str or None, default=None
         The statistics used, a subset of :data:`STATISTICS`; None: all of them.
+    below_cut : {"sum", "max"}, default="sum"
+        How the frames under the cut are ranked (the decisions are the same either way):
+        by ``tau * t / (1 + t)``, ``t`` the sum of their statistics' ``z``, or by the
+        most unusual statistic's ``z`` (the score of tinyplaces before 0.4's fourth
+        session, and of models saved by it).
 
     Attributes
     ----------
@@ -460,6 +504,9 @@ class NoveltyDetector(BaseEstimator):
         side does not count, or is not used).
     novelty_threshold_ : float
         Frames scoring above it are novel.
+    below_cut_ : str
+        ``below_cut`` as fitted (absent from detectors saved before it: they rank by
+        the max).
     statistic_names_ : list of str
         The names of the columns of the statistics matrix.
 
@@ -478,12 +525,15 @@ class NoveltyDetector(BaseEstimator):
         "quantile": [Interval(Real, 0, 1, closed="neither")],
         "reference_quantile": [Interval(Real, 0.5, 1, closed="neither")],
         "statistics": [list, tuple, None],
+        "below_cut": [StrOptions({"sum", "max"})],
     }
 
-    def __init__(self, quantile=DEFAULT_QUANTILE, reference_quantile=0.99, statistics=None):
+    def __init__(self, quantile=DEFAULT_QUANTILE, reference_quantile=0.99, statistics=None,
+                 below_cut="sum"):
         self.quantile = quantile
         self.reference_quantile = reference_quantile
         self.statistics = statistics
+        self.below_cut = below_cut
 
     def _check(self, S, fitted=True):
         S = np.asarray(S, dtype=np.float64)
@@ -492,7 +542,7 @@ class NoveltyDetector(BaseEstimator):
                              f"{len(STATISTICS)}) from novelty_statistics; got shape "
                              f"{S.shape}.")
         if fitted:
-            check_is_fitted(self, "novelty_threshold_")
+            check_fitted(self, "novelty_threshold_")
             # a detector saved before the later statistics existed scores the first ones
             S = S[:, :len(self.center_)]
         return S
@@ -526,7 +576,8 @@ class NoveltyDetector(BaseEstimator):
                 lo[k] = np.inf
         self.center_, self.scale_high_, self.scale_low_ = center, hi, lo
         self.statistic_names_ = names
-        self.novelty_threshold_ = float(np.quantile(self._score(S), self.quantile))
+        self.novelty_threshold_ = float(np.quantile(self._z(S).max(axis=1), self.quantile))
+        self.below_cut_ = self.below_cut
         return self
 
     def _z(self, S):
@@ -535,11 +586,19 @@ class NoveltyDetector(BaseEstimator):
         return np.maximum(d / self.scale_high_, -d / self.scale_low_)
 
     def _score(self, S):
-        return self._z(S).max(axis=1)
+        Z = self._z(S)
+        top = Z.max(axis=1)
+        # a detector saved before below_cut existed ranks by the max, as it did
+        if getattr(self, "below_cut_", "max") == "max":
+            return top
+        tau = self.novelty_threshold_
+        total = Z.sum(axis=1)
+        return np.where(top > tau, top, tau * total / (1 + total))
 
     def score_samples(self, S):
-        """Novelty score of each frame, ``max_k z_k`` (higher: less like the training
-        frames); shape (n,)."""
+        """Novelty score of each frame (higher: less like the training frames; above
+        ``novelty_threshold_``: novel, by the most unusual statistic); see the module
+        docstring. Shape (n,)."""
         return self._score(self._check(S))
 
     def predict(self, S):

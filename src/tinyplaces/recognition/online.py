@@ -115,8 +115,9 @@ class OnlineRecognizer:
 
     Notes
     -----
-    Novelty is decided by ``model.is_novel(tiny)`` (:meth:`_is_novel`, the one place that
-    asks): a covered or failed camera, a room of a kind never seen.
+    Novelty is decided by ``model.proba_and_novelty(tiny)`` (:meth:`_proba_and_novel`,
+    the one place that asks; what ``model.is_novel`` decides): a covered or failed
+    camera, a room of a kind never seen.
 
     Examples
     --------
@@ -160,9 +161,14 @@ class OnlineRecognizer:
         self.n_frames_ = 0
         return self
 
-    def _is_novel(self, tiny):
-        """``model.is_novel`` of the (1, 24, 32) tiny image (False without novelty)."""
-        return self.novelty and bool(np.asarray(self.model.is_novel(tiny))[0])
+    def _proba_and_novel(self, tiny):
+        """The room probabilities (n_classes,) of the (1, 24, 32) tiny image and whether
+        it is novel (False without novelty): ``model.proba_and_novelty``, which decodes,
+        whitens and codes the frame once for both."""
+        if not self.novelty:
+            return self.model.predict_proba(tiny)[0], False
+        P, novel = self.model.proba_and_novelty(tiny)
+        return P[0], bool(np.asarray(novel)[0])
 
     def step(self, frame, stamp=None):
         """Recognize one frame.
@@ -196,8 +202,7 @@ class OnlineRecognizer:
             return self._skipped(stamp, exc)
         if stamp is not None:
             self._last_stamp = stamp
-        p = self.model.predict_proba(tiny)[0]  # (n_classes,)
-        novel = self._is_novel(tiny)
+        p, novel = self._proba_and_novel(tiny)  # (n_classes,), bool
         posterior = self._hmm.update(p, novel=novel) if self._hmm is not None else p
         self.n_frames_ += 1
         decision = str(decide(posterior[None], self.classes_, threshold=self.threshold,

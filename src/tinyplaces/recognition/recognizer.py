@@ -35,13 +35,17 @@ import copy
 from numbers import Integral, Real
 
 import numpy as np
-from scipy.special import softmax
 from sklearn.base import BaseEstimator, ClassifierMixin, TransformerMixin, clone
 from sklearn.pipeline import Pipeline
 from sklearn.preprocessing import StandardScaler
-from sklearn.utils.validation import check_is_fitted, column_or_1d
+from sklearn.utils.validation import column_or_1d
 
-from tinyplaces._validation import Interval, StrOptions, validate_parameter_constraints
+from tinyplaces._validation import (
+    Interval,
+    StrOptions,
+    check_fitted,
+    validate_parameter_constraints,
+)
 from tinyplaces.exceptions import InputError
 from tinyplaces.recognition.calibration import (
     block_folds,
@@ -56,7 +60,7 @@ from tinyplaces.recognition.novelty import (
     CodeNeighbours,
     NoveltyDetector,
     OrientationMLP,
-    novelty_statistics,
+    _statistics_and_codes,
     rotated_frames,
     top_codes,
 )
@@ -594,7 +598,7 @@ class PlaceRecognizer(ClassifierMixin, TransformerMixin, BaseEstimator):
         -------
         self : PlaceRecognizer
         """
-        check_is_fitted(self, "pipeline_")
+        check_fitted(self, "pipeline_")
         self._validate()
         y = self._check_labels(y)
         if self.features == "dbn" and hasattr(self, "novelty_dbn_"):
@@ -692,7 +696,7 @@ class PlaceRecognizer(ClassifierMixin, TransformerMixin, BaseEstimator):
         """Features the classifier sees: DBN activations (n, 128; (n, 640) with the
         recommended settings: both layers) or whitened pixels (n, 768),
         standardised; with ``features="cnn"`` the tiny images themselves (n, 768)."""
-        check_is_fitted(self, "pipeline_")
+        check_fitted(self, "pipeline_")
         return self._features(self._tiny(X))
 
     def _features(self, tiny):
@@ -703,6 +707,14 @@ class PlaceRecognizer(ClassifierMixin, TransformerMixin, BaseEstimator):
         for _, step in self.pipeline_.steps[2:-1]:
             H = step.transform(H)
         return H
+
+    def _step(self, name):
+        """The fitted pipeline's step ``name``, or None (``named_steps`` builds a new Bunch
+        on every call, which the one-frame path makes many of)."""
+        for step_name, step in self.pipeline_.steps:
+            if step_name == name:
+                return step
+        return None
 
     def _whiten(self, T):
         """``(T - mean_) @ components_.T`` of the fitted ZCAWhitening, with its matrices
@@ -715,7 +727,7 @@ class PlaceRecognizer(ClassifierMixin, TransformerMixin, BaseEstimator):
         """``mean_`` and ``components_.T`` of the fitted ZCAWhitening in float32, made by
         ``fit`` (and by the first call after :func:`tinyplaces.load`, which does not save
         them)."""
-        zca = self.pipeline_.named_steps["whiten"]
+        zca = self._step("whiten")
         cache = getattr(self, "_zca32", None)
         if cache is None or cache[0] is not zca:
             cache = (zca, zca.mean_.astype(np.float32),
@@ -724,7 +736,7 @@ class PlaceRecognizer(ClassifierMixin, TransformerMixin, BaseEstimator):
         return cache[1], cache[2]
 
     def _head(self):
-        check_is_fitted(self, "classes_")
+        check_fitted(self, "classes_")
         return self.pipeline_[-1]
 
     def predict_proba(self, X):
@@ -747,23 +759,32 @@ class PlaceRecognizer(ClassifierMixin, TransformerMixin, BaseEstimator):
         return self._tiny(X)
 
     def _tiny(self, X):
-        check_is_fitted(self, "pipeline_")
-        return self.pipeline_.named_steps["tiny"].transform(X)   # (n, 768) float32
+        check_fitted(self, "pipeline_")
+        return self._step("tiny").transform(X)   # (n, 768) float32
 
-    def _proba(self, T, W=None):
+    def _proba(self, T, W=None, codes=None):
         """Probabilities of tiny images ``T`` (n, 768), and their whitened frames ``W``
-        (computed unless given)."""
+        (computed unless given); ``codes``: the DBN's layer codes of ``T`` when the
+        caller has them (:meth:`_proba_and_novelty`)."""
         if self.features == "cnn":
             return self._head().predict_proba(T), None            # (n, n_classes)
         W = self._whiten(T) if W is None else W                   # (n, 768)
-        H = W
-        for _, step in self.pipeline_.steps[2:-2]:                # the DBN, if any
-            H = step._codes(H)     # (n, d); W is ours, float32, so no validation
+        if codes is not None:
+            H = self._step("dbn")._joined(codes)
+        else:
+            H = W
+            for _, step in self.pipeline_.steps[2:-2]:            # the DBN, if any
+                H = step._codes(H)   # (n, d); W is ours, float32, so no validation
         A, b = self._scaled_head(self._head())
         z = H @ A + b                                             # (n, n_classes) logits
         if z.shape[1] == 1:  # two rooms: one logit z; softmax([0, z]) = [1 - p, p]
             z = np.column_stack([np.zeros(len(z)), z[:, 0]])
-        return softmax(z / getattr(self, "temperature_", 1.0), axis=1), W
+        z /= getattr(self, "temperature_", 1.0)
+        # the softmax in place (SciPy's costs 10x this for one frame)
+        z -= z.max(axis=1, keepdims=True)
+        np.exp(z, out=z)
+        z /= z.sum(axis=1, keepdims=True)
+        return z, W
 
     # -- novelty ------------------------------------------------------------------------
 
@@ -786,17 +807,21 @@ class PlaceRecognizer(ClassifierMixin, TransformerMixin, BaseEstimator):
         self.novelty_neighbours_ = CodeNeighbours().fit(top_codes(dbn, first))
 
     def _novelty_whiten(self, T):
-        if "whiten" in self.pipeline_.named_steps:
+        if self._step("whiten") is not None:
             return self._whiten(T)
         return self.novelty_whitening_.transform(T).astype(np.float32, copy=False)
 
     def _novelty_dbn(self):
-        return getattr(self, "novelty_dbn_", None) or self.pipeline_.named_steps["dbn"]
+        return getattr(self, "novelty_dbn_", None) or self._step("dbn")
 
-    def _novelty_statistics(self, T, W=None):
-        return novelty_statistics(T, self._novelty_whiten, self._novelty_dbn(), whitened=W,
-                                  orientation=getattr(self, "novelty_orientation_", None),
-                                  neighbours=getattr(self, "novelty_neighbours_", None))
+    def _novelty_statistics(self, T, W=None, codes=False):
+        """The novelty statistics of tiny images ``T`` (and, with ``codes``, the novelty
+        DBN's layer codes of ``T``)."""
+        out = _statistics_and_codes(
+            T, self._novelty_whiten, self._novelty_dbn(), whitened=W,
+            orientation=getattr(self, "novelty_orientation_", None),
+            neighbours=getattr(self, "novelty_neighbours_", None))
+        return out if codes else out[0]
 
     def novelty_score(self, X):
         """How unlike the training frames each frame is (higher: less like them); frames
@@ -806,7 +831,7 @@ class PlaceRecognizer(ClassifierMixin, TransformerMixin, BaseEstimator):
         -------
         ndarray of shape (n,)
         """
-        check_is_fitted(self, "novelty_")
+        check_fitted(self, "novelty_")
         return self.novelty_.score_samples(self._novelty_statistics(self._tiny(X)))
 
     def is_novel(self, X):
@@ -816,7 +841,7 @@ class PlaceRecognizer(ClassifierMixin, TransformerMixin, BaseEstimator):
 
     @property
     def novelty_threshold_(self):
-        check_is_fitted(self, "novelty_")
+        check_fitted(self, "novelty_")
         return self.novelty_.novelty_threshold_
 
     @novelty_threshold_.setter
@@ -828,7 +853,7 @@ class PlaceRecognizer(ClassifierMixin, TransformerMixin, BaseEstimator):
         ``((H - mean) / scale) @ coef.T + intercept = H @ A + b`` with
         ``A = (coef / scale).T`` and ``b = intercept - mean @ A``. Skips two rounds of
         input validation per call, which cost more than the product for one frame."""
-        scaler = self.pipeline_.named_steps["scale"]
+        scaler = self._step("scale")
         cache = getattr(self, "_head_affine", None)
         if cache is None or cache[0] is not head or cache[1] is not scaler:
             A = np.ascontiguousarray((head.coef_ / scaler.scale_).T)  # (d, k)
@@ -866,6 +891,19 @@ class PlaceRecognizer(ClassifierMixin, TransformerMixin, BaseEstimator):
         P, novel = self._proba_and_novelty(X, novelty)
         return self.hmm_.predict_proba(P, _lengths_of(X, lengths), novel), novel
 
+    def proba_and_novelty(self, X):
+        """:meth:`predict_proba` and :meth:`is_novel` of ``X`` at once: each frame decoded
+        and whitened once, and (unless fine-tuned) coded by the DBN once for both, as
+        ``predict(X, novelty=True)`` does; for a robot's one-frame loop (the probabilities
+        equal :meth:`predict_proba`'s to float32 rounding). Softmax head only.
+
+        Returns
+        -------
+        proba : ndarray of shape (n, n_classes)
+        novel : ndarray of shape (n,), bool
+        """
+        return self._proba_and_novelty(X, True)
+
     def _proba_and_novelty(self, X, novelty):
         """Probabilities and, with ``novelty``, the novel mask of ``X`` (decoded and
         whitened once for both)."""
@@ -874,14 +912,32 @@ class PlaceRecognizer(ClassifierMixin, TransformerMixin, BaseEstimator):
         T = self._tiny(X)
         if not novelty:
             return self._proba(T)[0], None
-        check_is_fitted(self, "novelty_")
-        P, W = self._proba(T)
-        if W is not None:
+        check_fitted(self, "novelty_")
+        if self._novelty_shares_dbn():
+            # the classifier's whitening and DBN are the novelty model's: the frames are
+            # whitened and coded once for both
+            W = self._whiten(T)
             # the upside-down copies whitened apart: for one frame two matrix-vector
             # products take half the time of one product of two rows
-            W = np.concatenate([W, self._novelty_whiten(rotated_frames(T))])
-        S = self._novelty_statistics(T, W)
+            W2 = np.concatenate([W, self._whiten(rotated_frames(T))])
+            S, codes = self._novelty_statistics(T, W2, codes=True)
+            P, _ = self._proba(T, W, codes)
+        else:
+            P, W = self._proba(T)
+            if W is not None:
+                W = np.concatenate([W, self._novelty_whiten(rotated_frames(T))])
+            S = self._novelty_statistics(T, W)
         return P, self.novelty_.score_samples(S) > self.novelty_threshold_
+
+    def _novelty_shares_dbn(self):
+        """Whether the novelty model's whitening and DBN are the classifier's (every DBN
+        recognizer but a fine-tuned one), with the neighbour bank that codes the frames
+        through the whole DBN."""
+        return (self.features == "dbn" and self._step("dbn") is not None
+                and len(self.pipeline_.steps) == 5
+                and not hasattr(self, "novelty_dbn_")
+                and not hasattr(self, "novelty_whitening_")
+                and hasattr(self, "novelty_neighbours_"))
 
     def predict(self, X, threshold="default", temporal=False, lengths=None, novelty=False):
         """Room of each image, or ``unknown_label`` when the top probability < threshold.
