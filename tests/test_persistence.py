@@ -341,7 +341,8 @@ def test_a_model_saved_before_both_layers_codes_and_the_last_two_statistics_load
                     key = fitted[name]["__array__"]
                     arrays[key] = arrays[key][:8]
                 fitted["statistic_names_"] = fitted["statistic_names_"][:8]
-                del fitted["below_cut_"], node["params"]["__dict__"]["below_cut"]
+                del fitted["below_cut_"], fitted["sum_median_"]
+                del node["params"]["__dict__"]["below_cut"]
                 done.add("detector")
             for value in node.values():
                 older(value)

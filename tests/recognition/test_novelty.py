@@ -154,7 +154,8 @@ def test_cut_is_the_quantile_of_training_scores():
 
 def test_frames_under_the_cut_are_ranked_by_the_sum_and_decided_by_the_max():
     """below_cut="sum": the decisions are the max rule's on every frame; novel frames
-    score their largest z, the others tau t / (1 + t) with t the sum of their z."""
+    score their largest z, the others tau t / (t + t_50) with t the sum of their z and
+    t_50 its median over the training frames."""
     rng = np.random.default_rng(4)
     S = rng.standard_normal((3000, len(NAMES)))
     test = rng.standard_normal((2000, len(NAMES))) * rng.choice([1, 2, 4], (2000, 1))
@@ -168,7 +169,9 @@ def test_frames_under_the_cut_are_ranked_by_the_sum_and_decided_by_the_max():
     np.testing.assert_array_equal(score[novel], Z[novel].max(axis=1))
     t = Z[~novel].sum(axis=1)                                # z >= 0 on every statistic
     assert (Z >= 0).all()
-    np.testing.assert_allclose(score[~novel], tau * t / (1 + t))
+    t_50 = np.median(by_sum._z(S).sum(axis=1))
+    assert by_sum.sum_median_ == pytest.approx(t_50)
+    np.testing.assert_allclose(score[~novel], tau * t / (t + t_50))
     assert score[~novel].max() < tau < score[novel].min()
     # a frame a little off on every statistic outranks one off on a single statistic
     # by more than any of the first frame's, both under the cut

@@ -53,7 +53,9 @@ cut are ranked by all their statistics' evidence at once, ``t = sum_k z_k`` (eac
 >= 0``), squashed under the cut::
 
     score = m                        if m > tau       (novel)
-            tau * t / (1 + t)        otherwise        (< tau: never novel)
+            tau * t / (t + t_50)     otherwise        (< tau: never novel)
+
+(``t_50`` the training frames' median ``t``: a typical frame scores half the cut)
 
 so that the decisions are the max rule's whatever the ranking, while a room never seen,
 which moves several statistics a little rather than one a lot, ranks above the known
@@ -491,7 +493,7 @@ class NoveltyDetector(BaseEstimator):
         The statistics used, a subset of :data:`STATISTICS`; None: all of them.
     below_cut : {"sum", "max"}, default="sum"
         How the frames under the cut are ranked (the decisions are the same either way):
-        by ``tau * t / (1 + t)``, ``t`` the sum of their statistics' ``z``, or by the
+        by ``tau * t / (t + t_50)``, ``t`` the sum of their statistics' ``z``, or by the
         most unusual statistic's ``z`` (the score of tinyplaces before 0.4's fourth
         session, and of models saved by it).
 
@@ -507,6 +509,8 @@ class NoveltyDetector(BaseEstimator):
     below_cut_ : str
         ``below_cut`` as fitted (absent from detectors saved before it: they rank by
         the max).
+    sum_median_ : float
+        ``t_50``, the training frames' median sum of ``z`` (floored at 1e-12).
     statistic_names_ : list of str
         The names of the columns of the statistics matrix.
 
@@ -576,7 +580,9 @@ class NoveltyDetector(BaseEstimator):
                 lo[k] = np.inf
         self.center_, self.scale_high_, self.scale_low_ = center, hi, lo
         self.statistic_names_ = names
-        self.novelty_threshold_ = float(np.quantile(self._z(S).max(axis=1), self.quantile))
+        Z = self._z(S)
+        self.novelty_threshold_ = float(np.quantile(Z.max(axis=1), self.quantile))
+        self.sum_median_ = max(float(np.median(Z.sum(axis=1))), 1e-12)
         self.below_cut_ = self.below_cut
         return self
 
@@ -593,7 +599,7 @@ class NoveltyDetector(BaseEstimator):
             return top
         tau = self.novelty_threshold_
         total = Z.sum(axis=1)
-        return np.where(top > tau, top, tau * total / (1 + total))
+        return np.where(top > tau, top, tau * total / (total + self.sum_median_))
 
     def score_samples(self, S):
         """Novelty score of each frame (higher: less like the training frames; above
