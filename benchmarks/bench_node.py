@@ -1,8 +1,9 @@
 """The live node at camera rate: per-frame latency and frames dropped at 30 frames/s.
 
 Starts a roscore of its own on a free port of 127.0.0.1, a ``tinyplaces node`` with a
-recognizer of the paper's size (768-256-128, softmax; trained for 2 epochs only: the
-latency does not depend on how long it was trained), and ``benchmarks/ros_drive.py``,
+recognizer of the recommended settings (``PlaceRecognizer()``'s 768-512-128 with both
+layers' codes and the novelty model; trained for 2 epochs only: the latency does not
+depend on how long it was trained), and ``benchmarks/ros_drive.py``,
 which plays the frames of a simulated 640x480 run (JPEG, quality 82, as the camera's) at
 30 frames/s, as ``sensor_msgs/CompressedImage`` and then decoded as ``sensor_msgs/Image``
 rgb8. Reports, for each:

@@ -4,7 +4,8 @@ The frames are a simulated COLD sequence (``tinyplaces.sim.simulate``, 640x480 J
 quality 82, like the camera's); ``--noise`` uses random noisy scenes instead, which
 compress worse and decode slower.
 
-Measures, for a PlaceRecognizer of the paper's size (768-256-128, softmax head):
+Measures, for a PlaceRecognizer of the recommended settings (``PlaceRecognizer()``:
+768-512-128, both layers' codes, softmax head, the novelty model):
 
 - batch throughput: ``rec.predict(paths)`` on all frames at once, frames per second;
 - one-at-a-time latency (what a robot sees per frame): ``rec.predict([path])`` then
