@@ -17,7 +17,10 @@ cheap:
 - ``sum``: ``sum_k z_k``, every statistic's evidence at once (each ``z_k >= 0``: 0 at
   the median, 1 at its reference quantile);
 - ``gated sum``: ``max_k z_k`` above the cut, and below it ``sum_k z_k`` (squashed
-  under the cut), what ``NoveltyDetector`` scores since the fourth session;
+  under the cut; ``NoveltyDetector(below_cut="all")``);
+- ``gated models``: the same with the sum over the statistics of the models learned
+  from the frames' content alone (``MODEL_STATISTICS``; ``below_cut="models"``, the
+  default since the fourth session);
 - each with banks of 2,000 (the default), 5,000 or all of the alphabet's frames.
 
 Measured per room and mean, as ``run_openset`` measures them: the AUROC of the unseen
@@ -101,7 +104,12 @@ def scores_of(P, bank):
     """Per rule, the score of every frame, and the cut: the detector
     refitted as ``NoveltyDetector.fit`` fits it, with the neighbour column from a bank of
     ``bank`` codes (None: all)."""
-    from tinyplaces.recognition.novelty import STATISTICS, CodeNeighbours, NoveltyDetector
+    from tinyplaces.recognition.novelty import (
+        MODEL_STATISTICS,
+        STATISTICS,
+        CodeNeighbours,
+        NoveltyDetector,
+    )
 
     k = list(STATISTICS).index("neighbour")
     S_all, S_held = P["S_all"].copy(), P["S_held"].copy()
@@ -115,10 +123,12 @@ def scores_of(P, bank):
     Z_all = _z(S_all, Q)
     tau = det.novelty_threshold_
     mx, total = Z_all.max(axis=1), Z_all.sum(axis=1)
+    models = Z_all[:, [list(STATISTICS).index(n) for n in MODEL_STATISTICS]].sum(axis=1)
     return {"max": mx, "neighbour": Z_all[:, k],
             "gated": np.where(mx > tau, mx, np.minimum(Z_all[:, k], tau)),
             "sum": total,
-            "gated sum": np.where(mx > tau, mx, tau * total / (total + 1))}, tau
+            "gated sum": np.where(mx > tau, mx, tau * total / (total + 1)),
+            "gated models": np.where(mx > tau, mx, tau * models / (models + 1))}, tau
 
 
 def main(argv=None):

@@ -152,37 +152,45 @@ def test_cut_is_the_quantile_of_training_scores():
     assert det.novelty_threshold_ == pytest.approx(np.quantile(det._z(S).max(axis=1), 0.95))
 
 
-def test_frames_under_the_cut_are_ranked_by_the_sum_and_decided_by_the_max():
-    """below_cut="sum": the decisions are the max rule's on every frame; novel frames
-    score their largest z, the others tau t / (t + t_50) with t the sum of their z and
-    t_50 its median over the training frames."""
+def test_frames_under_the_cut_are_ranked_by_a_sum_and_decided_by_the_max():
+    """below_cut="models" / "all": the decisions are the max rule's on every frame; novel
+    frames score their largest z, the others tau t / (t + t_50), t the sum of the z of
+    the learned models' statistics / of all, t_50 its median over the training frames."""
+    from tinyplaces.recognition.novelty import MODEL_STATISTICS
+
     rng = np.random.default_rng(4)
     S = rng.standard_normal((3000, len(NAMES)))
     test = rng.standard_normal((2000, len(NAMES))) * rng.choice([1, 2, 4], (2000, 1))
-    by_sum = NoveltyDetector().fit(S)
     by_max = NoveltyDetector(below_cut="max").fit(S)
-    assert by_sum.novelty_threshold_ == by_max.novelty_threshold_
-    np.testing.assert_array_equal(by_sum.predict(test), by_max.predict(test))
-    tau, Z = by_sum.novelty_threshold_, by_sum._z(test)
-    score, novel = by_sum.score_samples(test), by_sum.predict(test)
-    assert 0.2 < novel.mean() < 0.9                          # both kinds are tested
-    np.testing.assert_array_equal(score[novel], Z[novel].max(axis=1))
-    t = Z[~novel].sum(axis=1)                                # z >= 0 on every statistic
-    assert (Z >= 0).all()
-    t_50 = np.median(by_sum._z(S).sum(axis=1))
-    assert by_sum.sum_median_ == pytest.approx(t_50)
-    np.testing.assert_allclose(score[~novel], tau * t / (t + t_50))
-    assert score[~novel].max() < tau < score[novel].min()
-    # a frame a little off on every statistic outranks one off on a single statistic
-    # by more than any of the first frame's, both under the cut
+    models = [NAMES.index(n) for n in MODEL_STATISTICS]
+    assert sorted(NAMES[k] for k in models) == sorted(
+        ["free_energy", "upside_down", "orientation", "neighbour"])
+    for rule, columns in (("models", models), ("all", list(range(len(NAMES))))):
+        det = NoveltyDetector(below_cut=rule).fit(S)
+        assert det.novelty_threshold_ == by_max.novelty_threshold_
+        np.testing.assert_array_equal(det.predict(test), by_max.predict(test))
+        tau, Z = det.novelty_threshold_, det._z(test)
+        score, novel = det.score_samples(test), det.predict(test)
+        assert 0.2 < novel.mean() < 0.9                      # both kinds are tested
+        np.testing.assert_array_equal(score[novel], Z[novel].max(axis=1))
+        assert (Z >= 0).all()
+        t = Z[~novel][:, columns].sum(axis=1)
+        t_50 = np.median(det._z(S)[:, columns].sum(axis=1))
+        assert det.sum_median_ == pytest.approx(t_50)
+        np.testing.assert_allclose(score[~novel], tau * t / (t + t_50))
+        assert score[~novel].max() < tau < score[novel].min()
+    # a frame a little off on every model statistic outranks one off on a single image
+    # statistic by more than any of the first frame's, both under the cut
+    det = NoveltyDetector().fit(S)
     med = np.median(S, axis=0)
     hi = np.quantile(S, 0.99, axis=0) - med
-    many, one = med + 0.5 * hi, med.copy()
-    one[NAMES.index("free_energy")] += 0.9 * hi[NAMES.index("free_energy")]
-    s_many, s_one = by_sum.score_samples(np.stack([many, one]))
+    many, one = med.copy(), med.copy()
+    many[models] += 0.5 * hi[models]
+    k = NAMES.index("contrast")
+    one[k] += 0.8 * (np.quantile(S[:, k], 0.995) - med[k])
+    s_many, s_one = det.score_samples(np.stack([many, one]))
     m_many, m_one = by_max.score_samples(np.stack([many, one]))
-    assert s_one < s_many < tau and m_many < m_one < tau
-
+    assert s_one < s_many < det.novelty_threshold_ and m_many < m_one
 
 def test_statistics_subset_ignores_the_others():
     S = np.random.default_rng(3).standard_normal((500, len(NAMES)))

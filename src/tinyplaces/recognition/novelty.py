@@ -48,21 +48,26 @@ and decides by a frame's most unusual statistic: the frame is novel when ``m = m
 z_k`` exceeds the cut ``novelty_threshold_ = tau``, the ``quantile`` of the training
 frames' ``m``: about ``1 - quantile`` of frames like the training frames are called
 novel, and a camera fault that drives any one statistic far out is caught by it. The
-score (``below_cut="sum"``, the default) is ``m`` for those frames; the frames under the
-cut are ranked by all their statistics' evidence at once, ``t = sum_k z_k`` (each ``z_k
->= 0``), squashed under the cut::
+score is ``m`` for those frames; the frames under the cut are ranked (``below_cut``) by
+the evidence of several statistics at once, ``t = sum_k z_k`` (each ``z_k >= 0``) over
+the statistics of the models learned from the training frames' content
+(:data:`MODEL_STATISTICS`: the DBN's free energy, its upside-down ratio, the
+orientation network, the code neighbours; ``"models"``, the default) or over all ten
+(``"all"``), squashed under the cut::
 
     score = m                        if m > tau       (novel)
             tau * t / (t + t_50)     otherwise        (< tau: never novel)
 
-(``t_50`` the training frames' median ``t``: a typical frame scores half the cut)
-
-so that the decisions are the max rule's whatever the ranking, while a room never seen,
-which moves several statistics a little rather than one a lot, ranks above the known
-frames that are unusual by one statistic only (leaving one room out on the development
-world, AUROC 0.80 against 0.76 for ``m``; see DEVELOPERS.md). ``below_cut="max"``
-scores ``m`` throughout. It needs no labels and no classifier: the DBN serves as the
-density model of normal frames whatever classifies them.
+(``t_50`` the training frames' median ``t``: a typical frame scores half the cut), so
+that the decisions are the max rule's whatever the ranking, while a room never seen,
+which moves the models' statistics together a little rather than one a lot, ranks above
+the known frames that are unusual by one statistic only, such as another
+illumination's brightness (the frame's own statistics, for the camera's faults, still
+decide through ``m``). Leaving one room out on the development worlds (seeds 1 and 2),
+AUROC 0.837 / 0.828 for ``"models"``, 0.801 / 0.784 for ``"all"``, 0.761 / 0.743 for
+``m``; see DEVELOPERS.md. ``below_cut="max"`` scores ``m`` throughout. It needs no
+labels and no classifier: the DBN serves as the density model of normal frames whatever
+classifies them.
 
 References
 ----------
@@ -95,10 +100,10 @@ from tinyplaces._validation import (
 )
 from tinyplaces.exceptions import InputError
 
-__all__ = ["DEFAULT_QUANTILE", "NEIGHBOUR_BANK", "ORIENTATION_ALPHA", "ORIENTATION_HIDDEN",
-           "STATISTICS", "ClassMahalanobis", "CodeNeighbours", "NoveltyDetector",
-           "OrientationMLP", "energy_score", "layer_codes", "novelty_statistics",
-           "rotated_frames", "top_codes"]
+__all__ = ["DEFAULT_QUANTILE", "MODEL_STATISTICS", "NEIGHBOUR_BANK", "ORIENTATION_ALPHA",
+           "ORIENTATION_HIDDEN", "STATISTICS", "ClassMahalanobis", "CodeNeighbours",
+           "NoveltyDetector", "OrientationMLP", "energy_score", "layer_codes",
+           "novelty_statistics", "rotated_frames", "top_codes"]
 
 # The share of training frames kept as normal; chosen on the development world and the
 # photographs' train split (see DEVELOPERS.md).
@@ -117,6 +122,12 @@ STATISTICS = {
     "neighbour": "high",
     "clipped": "high",
 }
+
+# The statistics of models learned from the training frames' content, whose z are summed
+# to rank the frames under the cut (NoveltyDetector(below_cut="models")); the others are
+# the frame's own image statistics, for the camera's faults. Chosen on the development
+# worlds against the sum of all ten (see DEVELOPERS.md).
+MODEL_STATISTICS = ("free_energy", "upside_down", "orientation", "neighbour")
 
 # A tiny-image pixel counts as clipped at or above this (its cell's camera pixels all at
 # 255 of 8 bits, within half a level)
@@ -491,9 +502,10 @@ class NoveltyDetector(BaseEstimator):
         statistic uses ``(1 + reference_quantile) / 2`` and its complement.
     statistics : list of str or None, default=None
         The statistics used, a subset of :data:`STATISTICS`; None: all of them.
-    below_cut : {"sum", "max"}, default="sum"
+    below_cut : {"models", "all", "max"}, default="models"
         How the frames under the cut are ranked (the decisions are the same either way):
-        by ``tau * t / (t + t_50)``, ``t`` the sum of their statistics' ``z``, or by the
+        by ``tau * t / (t + t_50)``, ``t`` the sum of the ``z`` of the
+        :data:`MODEL_STATISTICS` (``"models"``) or of all statistics (``"all"``), or by the
         most unusual statistic's ``z`` (the score of tinyplaces before 0.4's fourth
         session, and of models saved by it).
 
@@ -510,7 +522,7 @@ class NoveltyDetector(BaseEstimator):
         ``below_cut`` as fitted (absent from detectors saved before it: they rank by
         the max).
     sum_median_ : float
-        ``t_50``, the training frames' median sum of ``z`` (floored at 1e-12).
+        ``t_50``, the training frames' median ``t`` (floored at 1e-12).
     statistic_names_ : list of str
         The names of the columns of the statistics matrix.
 
@@ -529,11 +541,11 @@ class NoveltyDetector(BaseEstimator):
         "quantile": [Interval(Real, 0, 1, closed="neither")],
         "reference_quantile": [Interval(Real, 0.5, 1, closed="neither")],
         "statistics": [list, tuple, None],
-        "below_cut": [StrOptions({"sum", "max"})],
+        "below_cut": [StrOptions({"models", "all", "max"})],
     }
 
     def __init__(self, quantile=DEFAULT_QUANTILE, reference_quantile=0.99, statistics=None,
-                 below_cut="sum"):
+                 below_cut="models"):
         self.quantile = quantile
         self.reference_quantile = reference_quantile
         self.statistics = statistics
@@ -582,8 +594,8 @@ class NoveltyDetector(BaseEstimator):
         self.statistic_names_ = names
         Z = self._z(S)
         self.novelty_threshold_ = float(np.quantile(Z.max(axis=1), self.quantile))
-        self.sum_median_ = max(float(np.median(Z.sum(axis=1))), 1e-12)
         self.below_cut_ = self.below_cut
+        self.sum_median_ = max(float(np.median(self._total(Z))), 1e-12)
         return self
 
     def _z(self, S):
@@ -598,8 +610,17 @@ class NoveltyDetector(BaseEstimator):
         if getattr(self, "below_cut_", "max") == "max":
             return top
         tau = self.novelty_threshold_
-        total = Z.sum(axis=1)
+        total = self._total(Z)
         return np.where(top > tau, top, tau * total / (total + self.sum_median_))
+
+    def _total(self, Z):
+        """``t``: the sum of the ``z`` (n, n_statistics) that rank the frames under the
+        cut; (n,)."""
+        if self.below_cut_ == "all":
+            return Z.sum(axis=1)
+        names = self.statistic_names_[:Z.shape[1]]
+        return Z[:, [k for k, name in enumerate(names) if name in MODEL_STATISTICS]].sum(
+            axis=1)
 
     def score_samples(self, S):
         """Novelty score of each frame (higher: less like the training frames; above
