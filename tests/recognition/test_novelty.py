@@ -191,6 +191,11 @@ def test_frames_under_the_cut_are_ranked_by_a_sum_and_decided_by_the_max():
     s_many, s_one = det.score_samples(np.stack([many, one]))
     m_many, m_one = by_max.score_samples(np.stack([many, one]))
     assert s_one < s_many < det.novelty_threshold_ and m_many < m_one
+    # a cut set to -inf (everything novel) or +inf (nothing): the max, no warning
+    for cut, novel in ((-np.inf, True), (np.inf, False)):
+        det.novelty_threshold_ = cut
+        np.testing.assert_array_equal(det.score_samples(test), det._z(test).max(axis=1))
+        assert (det.predict(test) == novel).all()
 
 def test_statistics_subset_ignores_the_others():
     S = np.random.default_rng(3).standard_normal((500, len(NAMES)))

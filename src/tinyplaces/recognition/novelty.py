@@ -610,8 +610,12 @@ class NoveltyDetector(BaseEstimator):
         if getattr(self, "below_cut_", "max") == "max":
             return top
         tau = self.novelty_threshold_
-        total = self._total(Z)
-        return np.where(top > tau, top, tau * total / (total + self.sum_median_))
+        if not np.isfinite(tau):   # a cut set to +-inf: nothing to squash under (m)
+            return top
+        under = ~(top > tau)
+        t = self._total(Z[under])
+        top[under] = tau * t / (t + self.sum_median_)
+        return top
 
     def _total(self, Z):
         """``t``: the sum of the ``z`` (n, n_statistics) that rank the frames under the
