@@ -17,7 +17,8 @@ cheap:
 - ``sum``: ``sum_k z_k``, every statistic's evidence at once (each ``z_k >= 0``: 0 at
   the median, 1 at its reference quantile);
 - ``gated sum``: ``max_k z_k`` above the cut, and below it ``sum_k z_k`` (squashed
-  under the cut; ``NoveltyDetector(below_cut="all")``);
+  under the cut by ``t / (t + 1)``: the ranking of ``NoveltyDetector(below_cut="all")``,
+  whose squash differs but is monotone too);
 - ``gated models``: the same with the sum over the statistics of the models learned
   from the frames' content alone (``MODEL_STATISTICS``; ``below_cut="models"``, the
   default since the fourth session);

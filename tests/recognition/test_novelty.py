@@ -145,7 +145,7 @@ def test_every_statistic_flags_as_many_training_frames_at_one():
     np.testing.assert_allclose((det._z(S) > 1).mean(axis=0), 0.01, atol=0.0015)
 
 
-def test_cut_is_the_quantile_of_training_scores():
+def test_cut_is_the_quantile_of_the_training_frames_most_unusual_statistic():
     S = np.random.default_rng(2).standard_normal((5000, len(NAMES)))
     det = NoveltyDetector(quantile=0.95).fit(S)
     assert det.predict(S).mean() == pytest.approx(0.05, abs=1e-3)
@@ -155,7 +155,8 @@ def test_cut_is_the_quantile_of_training_scores():
 def test_frames_under_the_cut_are_ranked_by_a_sum_and_decided_by_the_max():
     """below_cut="models" / "all": the decisions are the max rule's on every frame; novel
     frames score their largest z, the others tau t / (t + t_50), t the sum of the z of
-    the learned models' statistics / of all, t_50 its median over the training frames."""
+    the learned models' statistics / of all, t_50 its median over the training frames
+    (those above 0)."""
     from tinyplaces.recognition.novelty import MODEL_STATISTICS
 
     rng = np.random.default_rng(4)
@@ -175,27 +176,63 @@ def test_frames_under_the_cut_are_ranked_by_a_sum_and_decided_by_the_max():
         np.testing.assert_array_equal(score[novel], Z[novel].max(axis=1))
         assert (Z >= 0).all()
         t = Z[~novel][:, columns].sum(axis=1)
-        t_50 = np.median(det._z(S)[:, columns].sum(axis=1))
+        t_all = det._z(S)[:, columns].sum(axis=1)
+        t_50 = np.median(t_all[t_all > 0])
         assert det.sum_median_ == pytest.approx(t_50)
         np.testing.assert_allclose(score[~novel], tau * t / (t + t_50))
         assert score[~novel].max() < tau < score[novel].min()
-    # a frame a little off on every model statistic outranks one off on a single image
-    # statistic by more than any of the first frame's, both under the cut
+    # a frame a little off on every model statistic outranks one off on a single model
+    # statistic by more than any of the first frame's (the max ranks them the other way),
+    # both under the cut; an image statistic alone does not move the ranking
     det = NoveltyDetector().fit(S)
     med = np.median(S, axis=0)
     hi = np.quantile(S, 0.99, axis=0) - med
-    many, one = med.copy(), med.copy()
+    many, one, image = med.copy(), med.copy(), med.copy()
     many[models] += 0.5 * hi[models]
+    k = NAMES.index("free_energy")
+    one[k] += 0.9 * hi[k]
     k = NAMES.index("contrast")
-    one[k] += 0.8 * (np.quantile(S[:, k], 0.995) - med[k])
-    s_many, s_one = det.score_samples(np.stack([many, one]))
-    m_many, m_one = by_max.score_samples(np.stack([many, one]))
-    assert s_one < s_many < det.novelty_threshold_ and m_many < m_one
-    # a cut set to -inf (everything novel) or +inf (nothing): the max, no warning
+    image[k] += 0.8 * (np.quantile(S[:, k], 0.995) - med[k])
+    s_many, s_one, s_image = det.score_samples(np.stack([many, one, image]))
+    m_many, m_one, m_image = by_max.score_samples(np.stack([many, one, image]))
+    assert s_image < s_one < s_many < det.novelty_threshold_
+    assert m_many < m_one and m_many < m_image
+    # a cut set to -inf (everything novel) or +inf (nothing): the max, no warning; a
+    # finite cut near the largest float still decides nothing novel (no overflow)
     for cut, novel in ((-np.inf, True), (np.inf, False)):
         det.novelty_threshold_ = cut
         np.testing.assert_array_equal(det.score_samples(test), det._z(test).max(axis=1))
         assert (det.predict(test) == novel).all()
+    det.novelty_threshold_ = np.finfo(float).max
+    assert not det.predict(test).any() and np.isfinite(det.score_samples(test)).all()
+
+
+def test_ranking_keeps_nan_and_falls_back_without_model_statistics():
+    rng = np.random.default_rng(7)
+    S = rng.standard_normal((2000, len(NAMES)))
+    det = NoveltyDetector().fit(S)
+    x = np.median(S, axis=0)[None].repeat(2, axis=0)
+    x[0, NAMES.index("mean")] = np.nan                 # an image statistic: not summed
+    assert np.isnan(det.score_samples(x)[0]) and np.isfinite(det.score_samples(x)[1])
+    # a subset without any of the models' statistics ranks by the sum of those it uses
+    image = ["mean", "contrast", "clipped"]
+    sub = NoveltyDetector(statistics=image).fit(S)
+    cols = [NAMES.index(n) for n in image]
+    Z = sub._z(S)
+    under = ~sub.predict(S)
+    t = Z[under][:, cols].sum(axis=1)
+    t_all = Z[:, cols].sum(axis=1)
+    assert sub.sum_median_ == pytest.approx(np.median(t_all[t_all > 0]))
+    np.testing.assert_allclose(sub.score_samples(S)[under],
+                               sub.novelty_threshold_ * t / (t + sub.sum_median_))
+    assert len(np.unique(sub.score_samples(S)[under])) > 0.9 * under.sum()
+    # one one-sided model statistic: half the frames sum to 0; t_50 is the others' median
+    one = NoveltyDetector(statistics=["free_energy"]).fit(S)
+    t = one._z(S)[:, NAMES.index("free_energy")]
+    assert (t == 0).mean() == pytest.approx(0.5, abs=0.01)
+    assert one.sum_median_ == pytest.approx(np.median(t[t > 0])) and one.sum_median_ > 0.1
+    with pytest.raises(InputError, match="below_cut"):
+        NoveltyDetector(below_cut="sum").fit(S)
 
 def test_statistics_subset_ignores_the_others():
     S = np.random.default_rng(3).standard_normal((500, len(NAMES)))

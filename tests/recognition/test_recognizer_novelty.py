@@ -110,23 +110,43 @@ def test_temporal_filter_skips_novel_frames(calibrated):
     np.testing.assert_array_equal(dec[~novel], decide(want, rec.classes_)[~novel])
 
 
-def test_proba_and_novelty_is_predict_proba_and_is_novel_at_once(calibrated):
+def test_proba_and_novelty_is_predict_proba_and_is_novel_at_once(calibrated, monkeypatch):
     """The shared path (whitened and coded once) against the two calls: the same novel
-    frames, probabilities to float32 rounding; and its share really is the DBN's codes
-    (the classifier's own features of the frames)."""
+    frames, probabilities to float32 rounding; and the classifier really reads the
+    novelty pass's codes (the DBN's own up-pass is never called)."""
+    from tinyplaces.rbm import DBN
+
     rec, X, _, _ = calibrated
     frames = X[:30].copy()
     frames[5:8] = 0.0                                     # a covered lens
     assert rec._novelty_shares_dbn()
-    P, novel = rec.proba_and_novelty(frames)
-    np.testing.assert_array_equal(novel, rec.is_novel(frames))
+    want_P, want_novel = rec.predict_proba(frames), rec.is_novel(frames)
+    with monkeypatch.context() as m:
+        def refuse(self, H):
+            raise AssertionError("the frames were coded twice")
+        m.setattr(DBN, "_codes", refuse)
+        P, novel = rec.proba_and_novelty(frames)
+        with pytest.raises(AssertionError, match="coded twice"):
+            rec.predict_proba(frames)                     # the patch does bite
+    np.testing.assert_array_equal(novel, want_novel)
     assert novel[5:8].all() and not novel.all()
-    np.testing.assert_allclose(P, rec.predict_proba(frames), rtol=0, atol=1e-6)
+    np.testing.assert_allclose(P, want_P, rtol=0, atol=1e-6)
     for one in range(3):                                  # one frame at a time, as a robot
         p1, n1 = rec.proba_and_novelty(frames[one:one + 1])
         np.testing.assert_allclose(p1, rec.predict_proba(frames[one:one + 1]), atol=1e-6)
         assert n1.tolist() == [novel[one]]
     assert rec.predict(frames, novelty=True)[5:8].tolist() == ["novel"] * 3
+
+
+def test_novelty_ranking_is_the_detectors_below_cut_and_leaves_the_decisions():
+    X, y, lengths = room_runs(seed=5)
+    a = PlaceRecognizer(**SMALL).fit(X, y, lengths=lengths)
+    b = PlaceRecognizer(novelty_ranking="max", **SMALL).fit(X, y, lengths=lengths)
+    assert a.novelty_.below_cut_ == "models" and b.novelty_.below_cut_ == "max"
+    frames = X.copy()
+    frames[:5] = 1.0
+    np.testing.assert_array_equal(a.is_novel(frames), b.is_novel(frames))
+    assert not np.allclose(a.novelty_score(frames), b.novelty_score(frames))
 
 
 def test_novelty_under_the_svm_head_and_without_dbn():

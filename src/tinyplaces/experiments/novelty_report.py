@@ -37,17 +37,29 @@ def _meets(ok):
     return "met" if ok else "**not met**"
 
 
+# how the report says the frames under the cut are ranked (NoveltyDetector.below_cut_)
+_RANKING = {"models": "; under that cut the score ranks frames by the sum of the models' "
+                      "statistics",
+            "all": "; under that cut the score ranks frames by the sum of all statistics",
+            "max": ""}
+
+
 def novelty_lines(results):
     """The report section as a list of Markdown lines."""
     cal, fn, faults, op = (results.get(k) for k in ("calibration", "false_novel", "faults",
                                                     "openset"))
     lines = ["## Knowing when it does not know", "",
-             f"Novelty model: the DBN's free energy of the whitened frame and its upside-down "
-             f"likelihood ratio, with what whitening discards (brightness, contrast, "
-             f"roughness along rows and columns, top-bottom balance); cut at the "
-             f"{results['novelty_quantile']:g} quantile of the scores of training frames "
-             "held out of the DBN (10 %, in time-contiguous blocks). "
-             "A novel frame is answered 'novel', an uncertain one 'unknown'.", ""]
+             "Novelty model: the statistics of models learned from the training frames "
+             "(the DBN's free energy of the whitened frame and its upside-down likelihood "
+             "ratio, a small network's log-odds that the frame is upside down, the "
+             "distance from the frame's DBN code to the nearest code of the frames the DBN "
+             "learned) with the frame's own, which whitening discards (brightness, "
+             "contrast, roughness along rows and columns, top-bottom balance, pixels "
+             "clipped at full white), each scaled against training frames held out of the "
+             "DBN (10 %, in time-contiguous blocks). A frame is novel when its most "
+             f"unusual statistic is beyond the {results['novelty_quantile']:g} quantile of "
+             "theirs" + _RANKING.get(results.get("novelty_ranking", "max"), "") + ". A "
+             "novel frame is answered 'novel', an uncertain one 'unknown'.", ""]
     if cal:
         raw, tem = cal["pooled"]["raw"], cal["pooled"]["temperature"]
         thr = cal["threshold"]

@@ -231,7 +231,8 @@ def run_novelty(recognizer, tiny, labels, cells, *, sequence_ids=None, condition
     -------
     results : dict
         JSON-able: ``calibration``, ``false_novel``, ``faults``, ``openset`` (or None),
-        ``novelty_threshold``, ``novelty_quantile``.
+        ``novelty_threshold``, ``novelty_quantile``, ``novelty_ranking`` (how the
+        frames under the cut are ranked: the detector's ``below_cut_``).
     scores : dict
         Novelty scores divided by the cut, for the histogram: ``normal``, ``faults``
         (name -> array), ``openset`` (``novel``/``known``) when run.
@@ -260,4 +261,6 @@ def run_novelty(recognizer, tiny, labels, cells, *, sequence_ids=None, condition
             **openset)
     return ({"calibration": calibration, "false_novel": false_novel, "faults": faults,
              "openset": open_results, "novelty_threshold": float(cut),
-             "novelty_quantile": float(recognizer.novelty_quantile)}, scores)
+             "novelty_quantile": float(recognizer.novelty_quantile),
+             "novelty_ranking": str(getattr(recognizer.novelty_, "below_cut_", "max"))},
+            scores)

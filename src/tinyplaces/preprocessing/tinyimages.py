@@ -283,7 +283,9 @@ class TinyImages(TransformerMixin, BaseEstimator):
     def _check_params(self):
         """``fit``'s check of the parameters, skipped while they are those last checked
         (on a robot's one-frame calls the check cost a tenth of the frame's decode)."""
-        params = (self.fast, self.n_jobs, self.on_error, self.verbose)
+        # the types too: fast=1 equals True but is not a valid value
+        params = tuple((type(v), v) for v in (self.fast, self.n_jobs, self.on_error,
+                                              self.verbose))
         if getattr(self, "_checked_params", None) != params:
             self._validate_params()
             self._checked_params = params

@@ -58,7 +58,8 @@ orientation network, the code neighbours; ``"models"``, the default) or over all
     score = m                        if m > tau       (novel)
             tau * t / (t + t_50)     otherwise        (< tau: never novel)
 
-(``t_50`` the training frames' median ``t``: a typical frame scores half the cut), so
+(``t_50`` the median of the training frames' ``t`` above 0: a typical frame scores
+about half the cut), so
 that the decisions are the max rule's whatever the ranking, while a room never seen,
 which moves the models' statistics together a little rather than one a lot, ranks above
 the known frames that are unusual by one statistic only, such as another
@@ -505,9 +506,11 @@ class NoveltyDetector(BaseEstimator):
     below_cut : {"models", "all", "max"}, default="models"
         How the frames under the cut are ranked (the decisions are the same either way):
         by ``tau * t / (t + t_50)``, ``t`` the sum of the ``z`` of the
-        :data:`MODEL_STATISTICS` (``"models"``) or of all statistics (``"all"``), or by the
-        most unusual statistic's ``z`` (the score of tinyplaces before 0.4's fourth
-        session, and of models saved by it).
+        :data:`MODEL_STATISTICS` used (``"models"``; all statistics used where
+        ``statistics`` names none of them) or of all statistics used (``"all"``), or by
+        the most unusual statistic's ``z`` (``"max"``: the score before 2026-12-15's
+        fourth session, and that of detectors saved before it). Only the score changes:
+        a cut other than ``novelty_threshold_`` applied to the score is not the max rule.
 
     Attributes
     ----------
@@ -522,7 +525,8 @@ class NoveltyDetector(BaseEstimator):
         ``below_cut`` as fitted (absent from detectors saved before it: they rank by
         the max).
     sum_median_ : float
-        ``t_50``, the training frames' median ``t`` (floored at 1e-12).
+        ``t_50``, the median of the training frames' ``t`` above 0 (floored at 1e-12);
+        absent with ``below_cut="max"``.
     statistic_names_ : list of str
         The names of the columns of the statistics matrix.
 
@@ -595,7 +599,13 @@ class NoveltyDetector(BaseEstimator):
         Z = self._z(S)
         self.novelty_threshold_ = float(np.quantile(Z.max(axis=1), self.quantile))
         self.below_cut_ = self.below_cut
-        self.sum_median_ = max(float(np.median(self._total(Z))), 1e-12)
+        if self.below_cut != "max":
+            # the median of the training frames' t above 0 (a frame at or below the
+            # median of every summed statistic sums to 0: with one one-sided statistic,
+            # half the frames; their 0 would make the squash a step)
+            t = self._total(Z)
+            t = t[t > 0]
+            self.sum_median_ = max(float(np.median(t)) if len(t) else 0.0, 1e-12)
         return self
 
     def _z(self, S):
@@ -612,19 +622,30 @@ class NoveltyDetector(BaseEstimator):
         tau = self.novelty_threshold_
         if not np.isfinite(tau):   # a cut set to +-inf: nothing to squash under (m)
             return top
-        under = ~(top > tau)
+        under = ~(top > tau) & ~np.isnan(top)          # a NaN statistic stays NaN
         t = self._total(Z[under])
-        top[under] = tau * t / (t + self.sum_median_)
+        top[under] = tau * (t / (t + self.sum_median_))  # never above tau, even near inf
         return top
+
+    def _ranking_columns(self):
+        """The columns whose ``z`` are summed under the cut: the statistics used (all
+        of them with ``below_cut="all"``, the :data:`MODEL_STATISTICS` among them with
+        ``"models"``, or all used where none of those is)."""
+        names = self.statistic_names_[:len(self.center_)]
+        used = [k for k in range(len(names))
+                if np.isfinite(self.scale_high_[k]) or np.isfinite(self.scale_low_[k])]
+        if self.below_cut_ == "all":
+            return used
+        if self.below_cut_ != "models":
+            raise InputError(f"NoveltyDetector.below_cut_ must be 'models', 'all' or "
+                             f"'max'; got {self.below_cut_!r}.")
+        models = [k for k in used if names[k] in MODEL_STATISTICS]
+        return models or used
 
     def _total(self, Z):
         """``t``: the sum of the ``z`` (n, n_statistics) that rank the frames under the
         cut; (n,)."""
-        if self.below_cut_ == "all":
-            return Z.sum(axis=1)
-        names = self.statistic_names_[:Z.shape[1]]
-        return Z[:, [k for k, name in enumerate(names) if name in MODEL_STATISTICS]].sum(
-            axis=1)
+        return Z[:, self._ranking_columns()].sum(axis=1)
 
     def score_samples(self, S):
         """Novelty score of each frame (higher: less like the training frames; above
@@ -637,7 +658,8 @@ class NoveltyDetector(BaseEstimator):
         return self.score_samples(S) > self.novelty_threshold_
 
     def explain(self, S):
-        """The name of each frame's most unusual statistic; shape (n,)."""
+        """The name of each frame's most unusual statistic (the one that decides the
+        cut; under it the score sums several); shape (n,)."""
         return np.asarray(self.statistic_names_)[self._z(self._check(S)).argmax(axis=1)]
 
 

@@ -280,8 +280,15 @@ class PlaceRecognizer(ClassifierMixin, TransformerMixin, BaseEstimator):
         the rest. Never fitted on test frames. ``"none"``: the raw softmax. Not with
         ``features="cnn"`` (the network is trained as it is; ``temperature_`` is 1).
     novelty_quantile : float in (0, 1), default=0.99
-        ``novelty_threshold_`` is this quantile of the training frames' novelty scores:
-        about ``1 - novelty_quantile`` of frames like them are called novel.
+        ``novelty_threshold_`` is this quantile of the training frames' most unusual
+        statistic (the novelty model's decision, see
+        :class:`~tinyplaces.recognition.novelty.NoveltyDetector`): about ``1 -
+        novelty_quantile`` of frames like them are called novel.
+    novelty_ranking : {"models", "all", "max"}, default="models"
+        How :meth:`novelty_score` ranks the frames under the cut (``NoveltyDetector``'s
+        ``below_cut``; the decisions are the same whichever): by the sum of the four
+        statistics of models learned from the training frames, of all ten, or by the
+        most unusual one (the score before 2026-12-15's fourth session).
     novelty_label : str, default="novel"
         The answer of :meth:`predict` with ``novelty=True`` for novel frames (distinct
         from ``unknown_label``, the answer for uncertain ones).
@@ -376,6 +383,7 @@ class PlaceRecognizer(ClassifierMixin, TransformerMixin, BaseEstimator):
         "temporal_smoothing": [Interval(Real, 0, None, closed="neither")],
         "calibration": [StrOptions({"none", "temperature"})],
         "novelty_quantile": [Interval(Real, 0, 1, closed="neither")],
+        "novelty_ranking": [StrOptions({"models", "all", "max"})],
         "novelty_label": [str],
         "random_state": ["random_state"],
         "verbose": ["verbose"],
@@ -387,8 +395,8 @@ class PlaceRecognizer(ClassifierMixin, TransformerMixin, BaseEstimator):
                  C=None, max_iter=1000, fine_tune=False, fine_tune_params=None,
                  threshold=DEFAULT_THRESHOLD, unknown_label="unknown",
                  temporal_smoothing=1.0, calibration="none",
-                 novelty_quantile=DEFAULT_QUANTILE, novelty_label="novel",
-                 random_state=None, verbose=0):
+                 novelty_quantile=DEFAULT_QUANTILE, novelty_ranking="models",
+                 novelty_label="novel", random_state=None, verbose=0):
         self.head = head
         self.features = features
         self.hidden_layer_sizes = hidden_layer_sizes
@@ -409,6 +417,7 @@ class PlaceRecognizer(ClassifierMixin, TransformerMixin, BaseEstimator):
         self.temporal_smoothing = temporal_smoothing
         self.calibration = calibration
         self.novelty_quantile = novelty_quantile
+        self.novelty_ranking = novelty_ranking
         self.novelty_label = novelty_label
         self.random_state = random_state
         self.verbose = verbose
@@ -521,7 +530,8 @@ class PlaceRecognizer(ClassifierMixin, TransformerMixin, BaseEstimator):
         if tiny.shape[1] == 768:   # tiny images (a contract test's stand-in gives others)
             S = (self._novelty_statistics(tiny[held]) if held.any()
                  else self._cross_fitted_statistics(X, tiny))
-            self.novelty_ = NoveltyDetector(quantile=self.novelty_quantile).fit(S)
+            self.novelty_ = NoveltyDetector(quantile=self.novelty_quantile,
+                                            below_cut=self.novelty_ranking).fit(S)
         return self
 
     def _fit_alphabet(self, pipe, T):
@@ -892,10 +902,12 @@ class PlaceRecognizer(ClassifierMixin, TransformerMixin, BaseEstimator):
         return self.hmm_.predict_proba(P, _lengths_of(X, lengths), novel), novel
 
     def proba_and_novelty(self, X):
-        """:meth:`predict_proba` and :meth:`is_novel` of ``X`` at once: each frame decoded
-        and whitened once, and (unless fine-tuned) coded by the DBN once for both, as
-        ``predict(X, novelty=True)`` does; for a robot's one-frame loop (the probabilities
-        equal :meth:`predict_proba`'s to float32 rounding). Softmax head only.
+        """:meth:`predict_proba` and :meth:`is_novel` of ``X`` at once, as ``predict(X,
+        novelty=True)`` computes them: each frame decoded and whitened once, and, where
+        the novelty model's DBN is the classifier's (a DBN recognizer with the neighbour
+        bank, not fine-tuned), the frame and its rotated copy coded in one product that
+        both read (the probabilities then equal :meth:`predict_proba`'s to float32
+        rounding, about 1e-6); for a robot's one-frame loop. Softmax head only.
 
         Returns
         -------
@@ -955,7 +967,9 @@ class PlaceRecognizer(ClassifierMixin, TransformerMixin, BaseEstimator):
         novelty : bool, default=False
             Answer ``novelty_label`` ("novel") for the frames unlike the training frames
             (:meth:`is_novel`), whatever the classifier says; with ``temporal`` they
-            carry no evidence to the filter either. Applies to either head.
+            carry no evidence to the filter either. Applies to either head. The
+            probabilities decided on are :meth:`proba_and_novelty`'s (equal to
+            :meth:`predict_proba`'s to float32 rounding).
 
         Returns
         -------
