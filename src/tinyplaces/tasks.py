@@ -249,7 +249,11 @@ def predict_frames(model_path, inputs, *, threshold=None, temporal=False, novelt
     if svm:  # one decision a frame, no probabilities, nothing rejected
         decisions = rec.predict(X) if n_good else []
     else:
-        P = rec.predict_proba(X) if n_good else np.zeros((0, len(classes)))
+        P = np.zeros((0, len(classes)))
+        if n_good:
+            # with novelty, the probabilities of predict(novelty=True) and of the node
+            # (proba_and_novelty: equal to predict_proba's to float32 rounding)
+            P = rec.proba_and_novelty(X)[0] if novelty else rec.predict_proba(X)
         if temporal and n_good:
             P = rec.hmm_.predict_proba(
                 P, run_lengths(np.asarray(index["sequence_id"])[good]), novel=novel)
