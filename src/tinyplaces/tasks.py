@@ -244,16 +244,18 @@ def predict_frames(model_path, inputs, *, threshold=None, temporal=False, novelt
     good = np.array([i for i in range(len(index)) if i not in bad], dtype=np.intp)
     classes = rec.classes_.tolist()
     n_good = len(good)
-    scores = rec.novelty_score(X) if novelty and n_good else np.full(n_good, np.nan)
+    scores, P = np.full(n_good, np.nan), np.zeros((0, len(classes)))
+    if n_good and novelty and not svm:
+        # one pass for both, as predict(novelty=True) and the node: their probabilities
+        # (equal to predict_proba's to float32 rounding)
+        P, scores = rec._proba_and_scores(X)
+    elif n_good:
+        scores = rec.novelty_score(X) if novelty else scores
+        P = P if svm else rec.predict_proba(X)
     novel = scores > rec.novelty_threshold_ if novelty else np.zeros(n_good, dtype=bool)
     if svm:  # one decision a frame, no probabilities, nothing rejected
         decisions = rec.predict(X) if n_good else []
     else:
-        P = np.zeros((0, len(classes)))
-        if n_good:
-            # with novelty, the probabilities of predict(novelty=True) and of the node
-            # (proba_and_novelty: equal to predict_proba's to float32 rounding)
-            P = rec.proba_and_novelty(X)[0] if novelty else rec.predict_proba(X)
         if temporal and n_good:
             P = rec.hmm_.predict_proba(
                 P, run_lengths(np.asarray(index["sequence_id"])[good]), novel=novel)

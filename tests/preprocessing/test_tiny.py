@@ -225,6 +225,21 @@ def test_transformer_inputs(tmp_path):
         TinyImages(on_error="ignore").fit()
 
 
+def test_transform_checks_parameters_changed_after_a_valid_call(tmp_path):
+    """transform checks the parameters once per set of values, not once for ever: a
+    value set after a valid call is refused, even one equal to a valid one (1 == True)."""
+    paths = [str(p) for p in _frames(tmp_path, 1)]
+    t = TinyImages()
+    t.transform(paths)
+    for bad, name in (({"on_error": "ignore"}, "on_error"), ({"fast": 1}, "fast"),
+                      ({"n_jobs": 1.0}, "n_jobs")):
+        t.set_params(**bad)
+        with pytest.raises(ValueError, match=name):
+            t.transform(paths)
+        t.set_params(on_error="raise", fast=True, n_jobs=None)
+        t.transform(paths)
+
+
 def test_corrupt_frames_raise_or_skip(tmp_path):
     paths = _frames(tmp_path, 3)
     data = paths[1].read_bytes()

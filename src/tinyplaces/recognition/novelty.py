@@ -452,13 +452,12 @@ def novelty_statistics(tiny, whiten, dbn, whitened=None, orientation=None,
 
 def _statistics_and_codes(tiny, whiten, dbn, whitened=None, orientation=None,
                           neighbours=None):
-    """:func:`novelty_statistics`, and the DBN's :func:`layer_codes` of the frames (with a
-    neighbour bank; else the first layer's alone), which the classifier reads when the
-    novelty model's DBN is its own."""
+    """:func:`novelty_statistics`, and the DBN's :func:`layer_codes` of the frames, which
+    the classifier reads when the novelty model's DBN is its own."""
     flat = np.asarray(tiny, dtype=np.float32).reshape(-1, 768)            # (n, 768)
     n = len(flat)
     D, F, H1 = _orientation_pairs(flat, whiten, dbn, whitened)
-    codes = [H1] if neighbours is None else layer_codes(dbn, H1)
+    codes = layer_codes(dbn, H1)
     near = np.zeros(n) if neighbours is None else neighbours.distance(codes[-1])
     f1, upside = F[:n], F[:n] - F[n:]
     if orientation is None:

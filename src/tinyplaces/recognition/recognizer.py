@@ -904,10 +904,10 @@ class PlaceRecognizer(ClassifierMixin, TransformerMixin, BaseEstimator):
     def proba_and_novelty(self, X):
         """:meth:`predict_proba` and :meth:`is_novel` of ``X`` at once, as ``predict(X,
         novelty=True)`` computes them: each frame decoded and whitened once, and, where
-        the novelty model's DBN is the classifier's (a DBN recognizer with the neighbour
-        bank, not fine-tuned), the frame and its rotated copy coded in one product that
-        both read (the probabilities then equal :meth:`predict_proba`'s to float32
-        rounding, about 1e-6); for a robot's one-frame loop. Softmax head only.
+        the novelty model's DBN is the classifier's (a DBN recognizer, not fine-tuned),
+        the frame and its rotated copy coded in one product that both read (the
+        probabilities then equal :meth:`predict_proba`'s to float32 rounding, about
+        1e-6); for a robot's one-frame loop. Softmax head only.
 
         Returns
         -------
@@ -919,11 +919,19 @@ class PlaceRecognizer(ClassifierMixin, TransformerMixin, BaseEstimator):
     def _proba_and_novelty(self, X, novelty):
         """Probabilities and, with ``novelty``, the novel mask of ``X`` (decoded and
         whitened once for both)."""
+        if not novelty:
+            if self.head != "softmax":
+                self.predict_proba(X)                      # raises, saying why
+            return self._proba(self._tiny(X))[0], None
+        P, score = self._proba_and_scores(X)
+        return P, score > self.novelty_threshold_
+
+    def _proba_and_scores(self, X):
+        """Probabilities and :meth:`novelty_score` of ``X``, decoded and whitened once
+        for both (and coded once where :meth:`_novelty_shares_dbn`)."""
         if self.head != "softmax":
             self.predict_proba(X)                          # raises, saying why
         T = self._tiny(X)
-        if not novelty:
-            return self._proba(T)[0], None
         check_fitted(self, "novelty_")
         if self._novelty_shares_dbn():
             # the classifier's whitening and DBN are the novelty model's: the frames are
@@ -939,17 +947,12 @@ class PlaceRecognizer(ClassifierMixin, TransformerMixin, BaseEstimator):
             if W is not None:
                 W = np.concatenate([W, self._novelty_whiten(rotated_frames(T))])
             S = self._novelty_statistics(T, W)
-        return P, self.novelty_.score_samples(S) > self.novelty_threshold_
+        return P, self.novelty_.score_samples(S)
 
     def _novelty_shares_dbn(self):
-        """Whether the novelty model's whitening and DBN are the classifier's (every DBN
-        recognizer but a fine-tuned one), with the neighbour bank that codes the frames
-        through the whole DBN."""
-        return (self.features == "dbn" and self._step("dbn") is not None
-                and len(self.pipeline_.steps) == 5
-                and not hasattr(self, "novelty_dbn_")
-                and not hasattr(self, "novelty_whitening_")
-                and hasattr(self, "novelty_neighbours_"))
+        """Whether the novelty model's whitening and DBN are the classifier's: every DBN
+        recognizer but a fine-tuned one (its generative DBN is ``novelty_dbn_``)."""
+        return self.features == "dbn" and not hasattr(self, "novelty_dbn_")
 
     def predict(self, X, threshold="default", temporal=False, lengths=None, novelty=False):
         """Room of each image, or ``unknown_label`` when the top probability < threshold.
