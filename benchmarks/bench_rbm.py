@@ -115,11 +115,11 @@ def main(argv=None):
     E = args.epochs
     lr, bs, n_hid = 0.002, 100, 256
 
-    def ours(backend):
+    def ours(backend, precision="float32"):
         def run():
             rbm = GaussianBernoulliRBM(n_hid, learning_rate=lr, batch_size=bs, n_iter=E,
                                        validation_fraction=0, backend=backend,
-                                       random_state=0)
+                                       training_precision=precision, random_state=0)
             t0 = time.perf_counter()
             rbm.fit(X)
             return (time.perf_counter() - t0) / E
@@ -140,6 +140,7 @@ def main(argv=None):
 
         torch.set_num_threads(args.threads)
         runs["tinyplaces_torch_cpu"] = ours("torch")
+        runs["tinyplaces_torch_cpu_bf16"] = ours("torch", "bfloat16")
         runs["bare_gemm_torch"] = lambda: bare_gemms_torch(X, n_hid, bs)
         torch_version = torch.__version__
         torch_threads = torch.get_num_threads()

@@ -53,13 +53,9 @@ def test_bernoulli_sampling_has_the_right_mean_on_both_backends():
         np.testing.assert_allclose(be.to_numpy(out).mean(0), p0[0], atol=0.015)
 
 
-@pytest.mark.parametrize("cls,kw", [(GaussianBernoulliRBM, {"learning_rate": 0.01}),
-                                    (BernoulliRBM, {"learning_rate": 0.05}),
-                                    (GaussianBernoulliRBM, {"learning_rate": 0.005,
-                                                            "persistent": True,
-                                                            "learn_sigma": True,
-                                                            "sparsity_target": 0.1})])
-def test_torch_and_numpy_agree_in_distribution(cls, kw):
+def _log_likelihoods(cls, kw, variants):
+    """Clustered toy data X (2000, 12) and, per variant (name -> more RBM parameters),
+    the log likelihoods of X under ``cls`` fitted with seeds 0-2 (each model float32)."""
     rng = np.random.default_rng(1)
     centres = rng.standard_normal((4, 12))
     X = (centres[rng.integers(0, 4, 2000)] + 0.3 * rng.standard_normal((2000, 12)))
@@ -67,14 +63,25 @@ def test_torch_and_numpy_agree_in_distribution(cls, kw):
         X = 1 / (1 + np.exp(-2 * X))
     X = X.astype(np.float32)
     results = {}
-    for backend in ("numpy", "torch"):
+    for name, extra in variants.items():
         lls = []
         for seed in range(3):
-            rbm = cls(n_components=8, n_iter=15, backend=backend, random_state=seed,
-                      **kw).fit(X)
+            rbm = cls(n_components=8, n_iter=15, random_state=seed, **kw, **extra).fit(X)
             assert rbm.components_.dtype == np.float32
             lls.append(rbm.log_likelihood(X))
-        results[backend] = np.array(lls)
+        results[name] = np.array(lls)
+    return X, results
+
+
+@pytest.mark.parametrize("cls,kw", [(GaussianBernoulliRBM, {"learning_rate": 0.01}),
+                                    (BernoulliRBM, {"learning_rate": 0.05}),
+                                    (GaussianBernoulliRBM, {"learning_rate": 0.005,
+                                                            "persistent": True,
+                                                            "learn_sigma": True,
+                                                            "sparsity_target": 0.1})])
+def test_torch_and_numpy_agree_in_distribution(cls, kw):
+    _, results = _log_likelihoods(cls, kw, {"numpy": {"backend": "numpy"},
+                                            "torch": {"backend": "torch"}})
     # the two backends draw different random numbers; across seeds their results agree
     spread = max(results["numpy"].std(), results["torch"].std(), 0.02)
     assert abs(results["numpy"].mean() - results["torch"].mean()) < 4 * spread, results
@@ -138,3 +145,78 @@ def test_numpy_momentum_step_in_fortran_order_is_the_same_update():
     rbm = GaussianBernoulliRBM(5, n_iter=2, random_state=0).fit(X)
     assert rbm.components_.flags.c_contiguous
     assert rbm._opt_state["dW"].flags.c_contiguous
+
+
+def _bf16(x):
+    """``x`` (float32) rounded to the nearest bfloat16, ties to even, as float64: the
+    rounding torch's bfloat16 conversion does."""
+    u = np.ascontiguousarray(x, dtype=np.float32).view(np.uint32).astype(np.uint64)
+    u = (u + 0x7FFF + ((u >> 16) & 1)) & 0xFFFF0000
+    return u.astype(np.uint32).view(np.float32).astype(np.float64)
+
+
+def test_bfloat16_products_are_the_exact_products_of_the_rounded_operands():
+    """In bfloat16 precision a product is that of the operands rounded to bfloat16,
+    itself rounded to bfloat16 (oracle: float64 products of the rounded operands); the
+    bias and the momentum are added in float32. After a momentum step the products read
+    the updated W (its bfloat16 copy is refreshed), through W and W.T alike."""
+    rng = np.random.default_rng(5)
+    be = get_backend("torch", np.float32, precision="bfloat16")
+    W0 = rng.standard_normal((7, 9)).astype(np.float32)
+    W = be.copy_weights(W0)
+    be.track_weights(W)
+    x, h = rng.standard_normal((5, 9)).astype(np.float32), rng.random((5, 7), np.float32)
+    c, b = rng.standard_normal(7).astype(np.float32), rng.standard_normal(9).astype(np.float32)
+
+    def close(got, product, added=0.0):
+        """``got = product + added``, the product to its own bfloat16 rounding (2^-9
+        relative) and float32's; ``added`` in float32."""
+        np.testing.assert_allclose(be.to_numpy(got) - added, product, rtol=2**-8,
+                                   atol=1e-6)
+
+    close(be.affine(be.asarray(x), W.T, be.asarray(c), be.empty((5, 7))),
+          _bf16(x) @ _bf16(W0).T, c)
+    close(be.matmul(be.asarray(h), W, be.empty((5, 9))), _bf16(h) @ _bf16(W0))
+    H, V = rng.random((6, 7), np.float32), rng.standard_normal((6, 9)).astype(np.float32)
+    dW0 = rng.standard_normal((7, 9)).astype(np.float32)
+    dW = be.copy_weights(dW0)
+    be.momentum_step_(W, dW, be.asarray(H), be.asarray(V), 0.5, 0.7, 0.1)
+    close(dW, 0.5 * (_bf16(H).T @ _bf16(V)), 0.7 * dW0 - 0.1 * W0)
+    W1 = be.to_numpy(W).copy()
+    np.testing.assert_array_equal(W1, W0 + be.to_numpy(dW))   # W += dW in float32
+    close(be.affine(be.asarray(x), W.T, be.asarray(c), be.empty((5, 7))),
+          _bf16(x) @ _bf16(W1).T, c)
+    close(be.affine(be.asarray(h), W, be.asarray(b), be.empty((5, 9))),
+          _bf16(h) @ _bf16(W1), b)
+    # the float32 backend's products are not rounded so (the oracle tells them apart)
+    be32 = get_backend("torch", np.float32)
+    exact = be32.to_numpy(be32.matmul(be32.asarray(h), be32.asarray(W0), be32.empty((5, 9))))
+    assert np.abs(exact - _bf16(h) @ _bf16(W0)).max() > 1e-4
+
+
+@pytest.mark.parametrize("cls,kw", [(GaussianBernoulliRBM, {"learning_rate": 0.01}),
+                                    (BernoulliRBM, {"learning_rate": 0.05})])
+def test_bfloat16_training_agrees_in_distribution_with_float32(cls, kw):
+    """bfloat16 products train models as good as float32 ones: across seeds the log
+    likelihoods agree (as the two backends' do), and the fitted model is float32."""
+    X, results = _log_likelihoods(cls, kw, {
+        p: {"backend": "torch", "training_precision": p} for p in ("float32", "bfloat16")})
+    untrained = cls(n_components=8, n_iter=0, random_state=0).fit(X).log_likelihood(X)
+    spread = max(results["float32"].std(), results["bfloat16"].std(), 0.02)
+    assert abs(results["float32"].mean() - results["bfloat16"].mean()) < 4 * spread, results
+    if cls is GaussianBernoulliRBM:   # (the Bernoulli one starts at the marginals)
+        assert results["bfloat16"].min() > untrained + 10 * spread, (results, untrained)
+
+
+def test_bfloat16_precision_needs_the_torch_backend_and_reaches_every_dbn_layer():
+    X = np.random.default_rng(2).standard_normal((300, 6)).astype(np.float32)
+    with pytest.raises(ValueError, match="training_precision='bfloat16' needs backend='torch'"):
+        GaussianBernoulliRBM(n_iter=1, training_precision="bfloat16").fit(X)
+    with pytest.raises(ValueError, match="training_precision"):
+        GaussianBernoulliRBM(n_iter=1, training_precision="float16").fit(X)
+    dbn = DBN((4, 3), n_iter=2, backend="torch", training_precision="bfloat16",
+              random_state=0).fit(X)
+    assert [r.training_precision for r in dbn.layers_] == ["bfloat16", "bfloat16"]
+    same = DBN((4, 3), n_iter=2, backend="torch", training_precision="bfloat16",
+               random_state=0).fit(X)
+    np.testing.assert_array_equal(dbn.transform(X), same.transform(X))

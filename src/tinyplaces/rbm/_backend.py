@@ -134,6 +134,9 @@ class NumpyBackend:
         np.add(W, dW, out=W)
         return W
 
+    def track_weights(self, W):
+        """A no-op: the NumPy backend's products read W itself (see TorchBackend)."""
+
     def axpy_(self, y, x, a):
         """``y <- y + a * x`` in place."""
         if a == 1:
@@ -160,7 +163,7 @@ class TorchBackend:
 
     name = "torch"
 
-    def __init__(self, dtype, device="cpu"):
+    def __init__(self, dtype, device="cpu", precision="float32"):
         import torch
 
         self.torch = torch
@@ -170,6 +173,12 @@ class TorchBackend:
         if self.device.type == "cuda" and not torch.cuda.is_available():
             raise InputError(f"device={device!r} was asked for, but torch finds no CUDA "
                              "device on this machine.")
+        # "bfloat16": the products read bfloat16 copies of their operands (W's kept
+        # between its updates, see track_weights) and their results are rounded to
+        # bfloat16 before they join the float32 (or float64) working arrays; every
+        # other operation, the weights, their velocity and the biases stay in ``dtype``
+        self.low = torch.bfloat16 if precision == "bfloat16" else None
+        self._W = self._W_low = None
 
     def asarray(self, x):
         """``x`` on the device; shares memory with a NumPy array on the CPU."""
@@ -225,22 +234,57 @@ class TorchBackend:
         # two in-place ops, no boolean temporary
         return self.torch.sub(p, scratch, out=out).ceil_()
 
+    def track_weights(self, W):
+        """Tell the backend which array is the weight matrix being trained: in bfloat16
+        precision the products then read one bfloat16 copy of it, made once a batch by
+        :meth:`momentum_step_` (its one writer), instead of a conversion per product."""
+        if self.low is not None:
+            self._W, self._W_low = W, W.to(self.low)
+
+    def _lowp(self, x):
+        """``x`` in bfloat16 for a product: W's kept copy (or its transpose) when ``x``
+        is W or ``W.T``, else a conversion."""
+        W = self._W
+        if W is not None and x.data_ptr() == W.data_ptr():
+            if x.shape == W.shape and x.stride() == W.stride():
+                return self._W_low
+            if x.shape == W.shape[::-1] and x.stride() == W.stride()[::-1]:
+                return self._W_low.T
+        return x.to(self.low)
+
     def matmul(self, a, b, out):
+        if self.low is not None:
+            return out.copy_(self.torch.mm(self._lowp(a), self._lowp(b)))
         return self.torch.matmul(a, b, out=out)
 
     def affine(self, x, w, bias, out):
-        """``out <- x @ w + bias`` in one addmm."""
+        """``out <- x @ w + bias`` in one addmm (bfloat16: the product, then the bias
+        added in ``dtype``)."""
+        if self.low is not None:
+            return self.torch.add(self.torch.mm(self._lowp(x), self._lowp(w)), bias,
+                                  out=out)
         return self.torch.addmm(bias, x, w, out=out)
 
     def momentum_step_(self, W, dW, H, V, alpha, mu, decay, l1=0.0):
         """As :meth:`NumpyBackend.momentum_step_`: the product and the momentum in one
-        addmm_ (the scaling is the GEMM's own alpha and beta), then two passes."""
-        dW.addmm_(H.T, V, beta=mu, alpha=alpha)
+        addmm_ (the scaling is the GEMM's own alpha and beta), then two passes. In
+        bfloat16 precision the product is a bfloat16 GEMM, added to ``dW`` in
+        ``dtype``, and W's bfloat16 copy is refreshed after the update."""
+        if self.low is not None:
+            grad = self.torch.mm(self._lowp(H).T, self._lowp(V))
+            if mu != 1:
+                dW.mul_(mu)
+            dW.add_(grad, alpha=alpha)
+        else:
+            dW.addmm_(H.T, V, beta=mu, alpha=alpha)
         if decay:
             dW.add_(W, alpha=-decay)
         if l1:
             dW.add_(self.torch.sign(W), alpha=-l1)
-        return W.add_(dW)
+        W.add_(dW)
+        if self.low is not None and W is self._W:
+            self._W_low.copy_(W)
+        return W
 
     def axpy_(self, y, x, a):
         return y.add_(x, alpha=a)
@@ -269,12 +313,19 @@ def _signs(be, n, n_pos):
     return signs
 
 
-def get_backend(name, dtype, device="cpu"):
-    """Return the backend called ``name`` ("numpy" or "torch") for arrays of ``dtype``."""
+def get_backend(name, dtype, device="cpu", precision="float32"):
+    """Return the backend called ``name`` ("numpy" or "torch") for arrays of ``dtype``;
+    ``precision`` "bfloat16" (torch only) for bfloat16 products."""
+    if precision not in ("float32", "bfloat16"):
+        raise InputError(f"Unknown training precision {precision!r}; expected 'float32' "
+                         "or 'bfloat16'.")
     if name == "numpy":
         if device not in (None, "cpu"):
             raise InputError(f"The numpy backend runs on the CPU only; got device={device!r}."
                              " Use backend='torch' for a GPU.")
+        if precision != "float32":
+            raise InputError("training_precision='bfloat16' needs backend='torch' (NumPy "
+                             "has no bfloat16 products); got backend='numpy'.")
         return NumpyBackend(dtype)
     if name == "torch":
         try:
@@ -282,5 +333,5 @@ def get_backend(name, dtype, device="cpu"):
         except ImportError as exc:
             raise InputError("backend='torch' needs PyTorch: pip install 'tinyplaces[torch]'"
                              ) from exc
-        return TorchBackend(dtype, device or "cpu")
+        return TorchBackend(dtype, device or "cpu", precision)
     raise InputError(f"Unknown backend {name!r}; expected 'numpy' or 'torch'.")

@@ -107,6 +107,7 @@ class _BaseRBM(TransformerMixin, BaseEstimator):
         "init_scale": [Interval(Real, 0, None, closed="left")],
         "backend": [StrOptions({"numpy", "torch"})],
         "device": [str],
+        "training_precision": [StrOptions({"float32", "bfloat16"})],
         "verbose": ["verbose"],
         "random_state": ["random_state"],
     }
@@ -410,7 +411,7 @@ class _BaseRBM(TransformerMixin, BaseEstimator):
         (each epoch's shuffle differs, so every row is used across epochs). With a
         ``stage``, each epoch is reported as ``report(stage, epoch, n_epochs)``.
         """
-        be = get_backend(self.backend, X.dtype, self.device)
+        be = get_backend(self.backend, X.dtype, self.device, self.training_precision)
         if getattr(self, "_rng", None) is None:   # e.g. partial_fit after tinyplaces.load
             self._rng = _make_rng(self.random_state)
         rng = self._rng
@@ -421,6 +422,7 @@ class _BaseRBM(TransformerMixin, BaseEstimator):
         # private copies: updated in place, published to the attributes once an epoch
         W, *rest = self._param_arrays(training=True)
         P = _Params(be.copy_weights(W), *(None if a is None else be.copy(a) for a in rest))
+        be.track_weights(P.W)
         st = getattr(self, "_opt_state", None)
         if st is None:
             chains = X[rng.integers(0, n, bs)] if self.persistent else None

@@ -55,6 +55,8 @@ class BernoulliRBM(_BaseRBM):
     init_scale : float, default=0.01
     backend : {"numpy", "torch"}, default="numpy"
     device : str, default="cpu"
+    training_precision : {"float32", "bfloat16"}, default="float32"
+        As for :class:`GaussianBernoulliRBM`: bfloat16 products (torch only).
     verbose : int, default=0
     random_state : int, Generator, RandomState or None, default=None
 
@@ -83,7 +85,8 @@ class BernoulliRBM(_BaseRBM):
                  weight_decay_l1=0.0, learning_rate_schedule="constant",
                  sparsity_target=None, sparsity_cost=0.1, sparsity_decay=0.95,
                  visible_reconstruction="mean", validation_fraction=0.1, init_scale=0.01,
-                 backend="numpy", device="cpu", verbose=0, random_state=None):
+                 backend="numpy", device="cpu", training_precision="float32", verbose=0,
+                 random_state=None):
         self.n_components = n_components
         self.learning_rate = learning_rate
         self.batch_size = batch_size
@@ -104,6 +107,7 @@ class BernoulliRBM(_BaseRBM):
         self.init_scale = init_scale
         self.backend = backend
         self.device = device
+        self.training_precision = training_precision
         self.verbose = verbose
         self.random_state = random_state
 

@@ -51,6 +51,9 @@ class DBN(TransformerMixin, BaseEstimator):
         points over the top layer alone, see DEVELOPERS.md). Training is the same.
     backend : {"numpy", "torch"}, default="numpy"
     device : str, default="cpu"
+    training_precision : {"float32", "bfloat16"}, default="float32"
+        Every layer's (see :class:`GaussianBernoulliRBM`): bfloat16 training products
+        with ``backend="torch"``; a layer's ``layer_params`` may override it.
     verbose : int, default=0
     random_state : int, Generator, RandomState or None, default=None
         One generator is drawn from it per ``fit``; each layer gets its own seed from it.
@@ -80,13 +83,14 @@ class DBN(TransformerMixin, BaseEstimator):
         "output": [StrOptions({"top", "all"})],
         "backend": [StrOptions({"numpy", "torch"})],
         "device": [str],
+        "training_precision": [StrOptions({"float32", "bfloat16"})],
         "verbose": ["verbose"],
         "random_state": ["random_state"],
     }
 
     def __init__(self, hidden_layer_sizes=(256, 128), *, first_layer="gaussian", n_iter=100,
                  batch_size=100, layer_params=None, output="top", backend="numpy",
-                 device="cpu", verbose=0, random_state=None):
+                 device="cpu", training_precision="float32", verbose=0, random_state=None):
         self.hidden_layer_sizes = hidden_layer_sizes
         self.first_layer = first_layer
         self.n_iter = n_iter
@@ -95,6 +99,7 @@ class DBN(TransformerMixin, BaseEstimator):
         self.output = output
         self.backend = backend
         self.device = device
+        self.training_precision = training_precision
         self.verbose = verbose
         self.random_state = random_state
 
@@ -115,7 +120,8 @@ class DBN(TransformerMixin, BaseEstimator):
                 else BernoulliRBM
             settings = {"n_components": int(size), "n_iter": self.n_iter,
                         "batch_size": self.batch_size, "backend": self.backend,
-                        "device": self.device, "verbose": self.verbose}
+                        "device": self.device, "training_precision": self.training_precision,
+                        "verbose": self.verbose}
             unknown = sorted(set(params) - set(cls().get_params()))
             if unknown:
                 raise InputError(

@@ -78,6 +78,14 @@ class GaussianBernoulliRBM(_BaseRBM):
     backend : {"numpy", "torch"}, default="numpy"
     device : str, default="cpu"
         Torch device ("cpu", "cuda", ...); the numpy backend accepts "cpu" only.
+    training_precision : {"float32", "bfloat16"}, default="float32"
+        Precision of the training's matrix products (``backend="torch"`` only):
+        "bfloat16" multiplies bfloat16 copies of the operands and rounds the products
+        to bfloat16 (about 3 significant digits) before they join the float32 working
+        arrays; the weights, their updates and everything else stay float32. On a CPU
+        with bfloat16 instructions (AVX512-BF16, AMX) or a GPU the products are
+        several times faster (``benchmarks/bench_rbm.py``); the fitted model is
+        float32 either way and predicts the same way.
     verbose : int, default=0
         Log one line per epoch (logger "tinyplaces", level INFO).
     random_state : int, Generator, RandomState or None, default=None
@@ -124,8 +132,8 @@ class GaussianBernoulliRBM(_BaseRBM):
                  weight_decay_l1=0.0, learning_rate_schedule="constant",
                  sparsity_target=None, sparsity_cost=0.1, sparsity_decay=0.95,
                  visible_reconstruction="mean", learn_sigma=False, validation_fraction=0.1,
-                 init_scale=0.01, backend="numpy", device="cpu", verbose=0,
-                 random_state=None):
+                 init_scale=0.01, backend="numpy", device="cpu", training_precision="float32",
+                 verbose=0, random_state=None):
         self.n_components = n_components
         self.learning_rate = learning_rate
         self.batch_size = batch_size
@@ -147,6 +155,7 @@ class GaussianBernoulliRBM(_BaseRBM):
         self.init_scale = init_scale
         self.backend = backend
         self.device = device
+        self.training_precision = training_precision
         self.verbose = verbose
         self.random_state = random_state
 
