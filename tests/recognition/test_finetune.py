@@ -200,3 +200,61 @@ def test_fine_tune_needs_the_dbn_and_the_softmax():
             PlaceRecognizer(fine_tune=True, **kw).fit(X, y)
     with pytest.raises(InputError, match="unknown keys"):
         PlaceRecognizer(fine_tune=True, fine_tune_params={"epochs": 3}).fit(X, y)
+
+
+def test_shifted_frames_are_each_frame_moved_by_its_offset_border_repeated():
+    """Oracle: each output pixel is the input pixel at (i + dy, j + dx), clamped to the
+    image (the border repeated), for the offsets the generator draws."""
+    from tinyplaces.recognition.finetune import shifted_frames
+
+    T = np.random.default_rng(0).random((40, 768)).astype(np.float32)
+    out = shifted_frames(T, np.random.default_rng(1), 2)
+    dy, dx = np.random.default_rng(1).integers(-2, 3, size=(2, 40))
+    assert out.shape == (40, 768) and out.dtype == np.float32
+    assert {int(v) for v in dy} == set(range(-2, 3))       # every offset is drawn
+    for k in range(40):
+        img = T[k].reshape(24, 32)
+        want = np.array([[img[min(max(i + dy[k], 0), 23), min(max(j + dx[k], 0), 31)]
+                          for j in range(32)] for i in range(24)])
+        np.testing.assert_array_equal(out[k].reshape(24, 32), want)
+    np.testing.assert_array_equal(shifted_frames(T, np.random.default_rng(1), 0), T)
+
+
+def test_fine_tuning_with_shifts_trains_on_shifted_frames_and_stops_on_the_frames():
+    """With max_shift the batches are the shifted tiny images, whitened by the given
+    whitening (never the held-out frames, which stay as they are: epoch 0's held-out
+    loss is the unshifted one); without the tiny images it is a clear error; the
+    recognizer passes them (fine_tune_params={"max_shift": 1}), seeded."""
+    X, y = _rooms_tiny()
+    rec = PlaceRecognizer(hidden_layer_sizes=(32, 16), n_iter=2, augment="none",
+                          random_state=0).fit(X, y)
+    steps = rec.pipeline_.named_steps
+    held, _ = held_out_blocks([len(y)])
+    head = copy.deepcopy(steps["head"]).fit(steps["scale"].transform(
+        steps["dbn"].transform(rec._whiten(X)))[~held], y[~held])
+    seen = []
+
+    def whiten(T):
+        seen.append(T.copy())
+        return rec._whiten(T)
+
+    kw = {"C": 0.01, "max_epochs": 2, "patience": 5, "random_state": 0}
+    _, _, plain = fine_tune(steps["dbn"], steps["scale"], head, rec._whiten(X), y, held, **kw)
+    _, _, shifted = fine_tune(steps["dbn"], steps["scale"], head, rec._whiten(X), y, held,
+                              max_shift=2, frames=X, whiten=whiten, **kw)
+    assert shifted["held_out_log_loss"][0] == plain["held_out_log_loss"][0]
+    assert shifted["train_loss"] != plain["train_loss"]
+    batches = np.concatenate(seen)
+    assert len(batches) == 2 * (~held).sum()               # each training frame, each epoch
+    held_rows = {X[i].tobytes() for i in np.flatnonzero(held)}
+    assert not any(b.tobytes() in held_rows for b in batches)
+    assert sum(b.tobytes() in {x.tobytes() for x in X} for b in batches) < len(batches)
+    with pytest.raises(InputError, match="max_shift needs the frames"):
+        fine_tune(steps["dbn"], steps["scale"], head, rec._whiten(X), y, held, max_shift=1,
+                  **kw)
+    params = {"hidden_layer_sizes": (32, 16), "n_iter": 2, "random_state": 0,
+              "fine_tune": True, "fine_tune_params": {"max_shift": 1, "max_epochs": 3}}
+    a, b = PlaceRecognizer(**params).fit(X, y), PlaceRecognizer(**params).fit(X, y)
+    np.testing.assert_array_equal(a.predict_proba(X), b.predict_proba(X))
+    unshifted = PlaceRecognizer(**{**params, "fine_tune_params": {"max_epochs": 3}}).fit(X, y)
+    assert a.fine_tune_history_["train_loss"] != unshifted.fine_tune_history_["train_loss"]

@@ -41,7 +41,7 @@ from tinyplaces.exceptions import InputError
 from tinyplaces.rbm._backend import NumpyBackend
 from tinyplaces.rbm._base import _make_rng, _Params
 
-__all__ = ["DEFAULT_FINE_TUNE", "FineTuneNetwork", "fine_tune"]
+__all__ = ["DEFAULT_FINE_TUNE", "FineTuneNetwork", "fine_tune", "shifted_frames"]
 
 # Adam's step size, mini-batch size, the most epochs and how many epochs without a better
 # held-out log-loss end training. Chosen on the development world (simulated, seed 1) and
@@ -50,7 +50,7 @@ __all__ = ["DEFAULT_FINE_TUNE", "FineTuneNetwork", "fine_tune"]
 # the development world (3e-4: +2.8, 1e-4: +1.5, both still improving at epoch 30) and
 # +1.5 on the photographs (3e-4 and 1e-4: +1.0 and +1.2), keeping epochs 1-16.
 DEFAULT_FINE_TUNE = {"learning_rate": 1e-3, "batch_size": 100, "max_epochs": 30,
-                     "patience": 5}
+                     "patience": 5, "max_shift": 0}
 
 _ADAM_BETAS, _ADAM_EPS = (0.9, 0.999), 1e-8
 
@@ -191,8 +191,22 @@ class FineTuneNetwork:
         head.intercept_ = self.params[-1].astype(head.intercept_.dtype)
 
 
+def shifted_frames(T, rng, max_shift, shape=(24, 32)):
+    """Each tiny image of ``T`` (m, 768) shifted by its own random whole-pixel offset
+    (dy, dx), each uniform in ``[-max_shift, max_shift]``, the border repeated (as
+    :class:`~tinyplaces.recognition.cnn.TinyCNN` shifts its training images); (m, 768)."""
+    m, (h, w), s = len(T), shape, int(max_shift)
+    padded = np.pad(T.reshape(m, h, w), ((0, 0), (s, s), (s, s)), mode="edge")
+    dy, dx = rng.integers(-s, s + 1, size=(2, m))
+    rows = np.arange(h)[None, :] + (s + dy)[:, None]                # (m, h)
+    cols = np.arange(w)[None, :] + (s + dx)[:, None]                # (m, w)
+    return padded[np.arange(m)[:, None, None], rows[:, :, None], cols[:, None, :]] \
+        .reshape(m, h * w)
+
+
 def fine_tune(dbn, scaler, head, V, y, held, *, C, learning_rate=1e-3, batch_size=100,
-              max_epochs=30, patience=5, random_state=None):
+              max_epochs=30, patience=5, max_shift=0, frames=None, whiten=None,
+              random_state=None):
     """Fine-tune ``dbn`` and ``head`` by back-propagation, with early stopping.
 
     Parameters
@@ -214,6 +228,15 @@ def fine_tune(dbn, scaler, head, V, y, held, *, C, learning_rate=1e-3, batch_siz
     learning_rate, batch_size, max_epochs, patience
         Adam's step size, the mini-batch size, the most epochs, and how many epochs in a
         row without a lower held-out log-loss stop training.
+    max_shift : int, default=0
+        Train on each batch's frames shifted by random whole pixels, up to this many
+        each way (:func:`shifted_frames`, drawn anew each epoch), whitened by
+        ``whiten``; the held-out frames stay as they are. 0: the frames ``V``.
+    frames : ndarray of shape (n, 768), default=None
+        The tiny images of ``V``'s rows (needed with ``max_shift``).
+    whiten : callable, default=None
+        Tiny images (m, 768) -> whitened frames (m, 768), as ``V`` was made (needed
+        with ``max_shift``).
     random_state : int, Generator, RandomState or None
         Seeds the order of the mini-batches.
 
@@ -232,6 +255,9 @@ def fine_tune(dbn, scaler, head, V, y, held, *, C, learning_rate=1e-3, batch_siz
     if not held.any() or not len(train):
         raise InputError(f"fine_tune needs frames to train on and frames held out to stop "
                          f"on; got {len(train)} and {int(held.sum())}.")
+    if max_shift and (frames is None or whiten is None or len(frames) != len(held)):
+        raise InputError("fine_tune: max_shift needs the frames' tiny images (frames, one "
+                         "per row of V) and the whitening (whiten).")
     net = FineTuneNetwork(dbn, scaler, head, C, dtype=dbn.layers_[0].components_.dtype)
     V = np.asarray(V, dtype=net.dtype)
     V_held, y_held = V[held], y_idx[held]
@@ -248,7 +274,9 @@ def fine_tune(dbn, scaler, head, V, y, held, *, C, learning_rate=1e-3, batch_siz
         losses = []
         for start in range(0, len(order), batch_size):
             rows = order[start:start + batch_size]
-            loss, grads = net.loss_and_grad(V[rows], y_idx[rows], len(train))
+            Vb = (np.asarray(whiten(shifted_frames(frames[rows], rng, max_shift)),
+                             dtype=net.dtype) if max_shift else V[rows])
+            loss, grads = net.loss_and_grad(Vb, y_idx[rows], len(train))
             losses.append(loss * len(rows))
             step += 1
             lr = learning_rate * np.sqrt(1 - b2 ** step) / (1 - b1 ** step)

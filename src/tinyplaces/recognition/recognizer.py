@@ -666,18 +666,20 @@ class PlaceRecognizer(ClassifierMixin, TransformerMixin, BaseEstimator):
         if not held.any():
             raise InputError(f"fine_tune=True needs frames held out of training to stop "
                              f"on; none could be held out of {len(y)} frames.")
-        V, Fa, ya, helda = self._whiten(tiny), F, y, held         # V: (n, 768)
+        T, V, Fa, ya, helda = tiny, self._whiten(tiny), F, y, held   # T, V: (n, 768)
         if Fm is not None:
             from tinyplaces.preprocessing import mirror_images
 
-            V = np.concatenate([V, self._whiten(mirror_images(tiny))])
+            T = np.concatenate([tiny, mirror_images(tiny)])
+            V = np.concatenate([V, self._whiten(T[len(tiny):])])
             Fa, ya, helda = np.concatenate([F, Fm]), np.tile(y, 2), np.tile(held, 2)
         head = self._make_head().fit(Fa[~helda], ya[~helda])
         steps = self.pipeline_.named_steps
+        params = {**DEFAULT_FINE_TUNE, **(self.fine_tune_params or {})}
+        frames = {"frames": T, "whiten": self._whiten} if params.get("max_shift") else {}
         dbn, head, self.fine_tune_history_ = fine_tune(
             steps["dbn"], steps["scale"], head, V, ya, helda, C=head.C,
-            random_state=self.random_state,
-            **{**DEFAULT_FINE_TUNE, **(self.fine_tune_params or {})})
+            random_state=self.random_state, **params, **frames)
         self.novelty_dbn_ = steps["dbn"]   # the novelty model's density stays generative
         self.pipeline_.steps[2] = ("dbn", dbn)
         if self.calibration != "temperature":
