@@ -1,19 +1,21 @@
 """CD-1 epoch time of a 768 -> 256 RBM on 20,000 float32 rows at batch 100.
 
 Side by side, in one run: tinyplaces (NumPy backend), tinyplaces (torch backend on the
-CPU), scikit-learn's BernoulliRBM with the same data, batch and learning rate, and the
-bare time of the five GEMMs one epoch needs (the limit: 3 forward products and the two
-gradient products, here at batch 100), with NumPy's BLAS (the target's reference) and
-with torch's. Each figure is the best of ``--repeats`` interleaved rounds of
-``--epochs`` epochs, since this machine is shared and noisy. Prints seconds per epoch and
-each ratio beside its target, with the load average, and writes them as JSON. Asserts
-nothing.
+CPU, with float32 products and with ``training_precision="bfloat16"``: bfloat16 products,
+float32 everything else), scikit-learn's BernoulliRBM with the same data, batch and
+learning rate, and the bare time of the five float32 GEMMs one epoch needs (the limit: 3
+forward products and the two gradient products, here at batch 100), with NumPy's BLAS
+(the target's reference) and with torch's. Each figure is the best of ``--repeats``
+interleaved rounds of ``--epochs`` epochs, since this machine is shared and noisy.
+Prints seconds per epoch and each ratio beside its target, with the load average, and
+writes them as JSON. Asserts nothing.
 
 "Bare products" are the matrix products of an epoch and nothing else: the same flops as
 the CD-1 step's (tinyplaces does the two gradient products as one product of the
 stacked batch, scikit-learn as two), without the sigmoid, the sampling, the shuffle and
-the updates. The best ratio any implementation could reach over scikit-learn is
-scikit-learn / (the faster bare products): printed as the bound of the 3x target.
+the updates. The best ratio a float32 implementation could reach over scikit-learn is
+scikit-learn / (the faster bare products): printed as the bound of the 3x target in
+float32 (the bfloat16 row is not bound by it: its products are others, and cheaper).
 
 ``--threads N`` caps every BLAS and torch's intra-op pool at N threads (default 1: the
 machine is shared; on a quiet machine ``--threads 2`` measures both cores; never set it
@@ -171,6 +173,10 @@ def main(argv=None):
     if "bare_gemm_torch" in results:
         ratios["torch_over_bare_gemm_torch"] = (results["tinyplaces_torch_cpu"]
                                                 / results["bare_gemm_torch"])
+        ratios["sklearn_over_torch_bf16"] = (results["sklearn_bernoulli_rbm"]
+                                             / results["tinyplaces_torch_cpu_bf16"])
+        ratios["torch_over_torch_bf16"] = (results["tinyplaces_torch_cpu"]
+                                           / results["tinyplaces_torch_cpu_bf16"])
     targets = {"fastest within 1.3x of bare GEMM": ratios["fastest_over_bare_gemm"] <= 1.3,
                "fastest >= 3x faster than scikit-learn": ratios["sklearn_over_fastest"] >= 3,
                "numpy >= 2x faster than scikit-learn": ratios["sklearn_over_numpy"] >= 2}
@@ -189,8 +195,11 @@ def main(argv=None):
         print(f"  torch backend / its own bare products    "
               f"{ratios['torch_over_bare_gemm_torch']:5.2f}x")
     bound = ratios["sklearn_over_bare_products_bound"]
-    print(f"  bound of the 3x target: scikit-learn / the faster bare products {bound:.2f}x"
-          " (no CD-1 epoch beats scikit-learn by more)")
+    print(f"  bound of the 3x target in float32: scikit-learn / the faster bare products "
+          f"{bound:.2f}x (no float32 CD-1 epoch beats scikit-learn by more)")
+    if "tinyplaces_torch_cpu_bf16" in results:
+        print(f"  torch, bfloat16 products: {ratios['sklearn_over_torch_bf16']:.2f}x faster "
+              f"than scikit-learn, {ratios['torch_over_torch_bf16']:.2f}x float32 torch")
     profile_rows = None
     if args.profile and torch_version is not None:
         def make(e):

@@ -48,6 +48,7 @@ from tinyplaces.recognition.decision import (
     decide,
     threshold_scores,
 )
+from tinyplaces.recognition.finetune import DEFAULT_FINE_TUNE
 from tinyplaces.recognition.recognizer import DEFAULT_C, PlaceRecognizer, make_head
 from tinyplaces.recognition.temporal import HMMFilter, check_lengths
 
@@ -540,7 +541,8 @@ def settings_rows(tiny, labels, cells, settings, *, sequence_ids=None, paper=Non
     summary["n_cells"] = len(out)
     return ({"cells": out, "summary": summary, "timings": timings,
              "settings": {"recommended": _jsonable(settings),
-                          "fine_tune_params": fine_tune_params},
+                          "fine_tune_params": {**DEFAULT_FINE_TUNE,
+                                               **(fine_tune_params or {})}},
              "dbn": {"n_training_frames": int(len(train_rows)),
                      "locality": locality_summary(_first_layer(rec))}},
             {"proba": probas, "filters": _first_layer(rec)})

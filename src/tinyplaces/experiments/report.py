@@ -236,8 +236,10 @@ def _settings_lines(results, thr):
              "0.5) and L1 weight decay 0.005, chosen on the development world and the "
              "photographs, not on this data unless it is one of them. Fine-tuned: that "
              "DBN and the softmax trained together by back-propagation on the cell's "
-             "training run only, stopped early on time-contiguous blocks of it held out "
-             "from training. Epochs and frames as the run's mode says.", "",
+             "training run only, on its frames shifted by up to "
+             f"{_fine_tune_shift(results)} pixels (drawn anew each epoch), stopped early "
+             "on time-contiguous blocks of it held out from training. Epochs and frames "
+             "as the run's mode says.", "",
              "| lab | trained on | " + " | ".join(_SETTINGS_ROWS[k] for k in rows)
              + " | fine-tuning: epoch kept, s |",
              "|---" * (len(rows) + 3) + "|"]
@@ -272,6 +274,16 @@ def _settings_lines(results, thr):
                  f"pixels by >= 3 points': {_signed(gap)} points — "
                  f"{'met' if gap >= 0.03 else 'not met'}.")
     return lines + [""]
+
+
+def _fine_tune_shift(results):
+    """The fine-tuning's ``max_shift`` of the run (its ``fine_tune_params``, else the
+    default of this version)."""
+    from tinyplaces.recognition.finetune import DEFAULT_FINE_TUNE
+
+    params = (results.get("settings_rows", {}).get("settings", {}).get("fine_tune_params")
+              or {})
+    return params.get("max_shift", DEFAULT_FINE_TUNE["max_shift"])
 
 
 def _minus(value, summary, row):

@@ -49,8 +49,12 @@ __all__ = ["DEFAULT_FINE_TUNE", "FineTuneNetwork", "fine_tune", "shifted_frames"
 # the recommended alphabet (100 epochs) 1e-3 gained +3.4 points over the generative DBN on
 # the development world (3e-4: +2.8, 1e-4: +1.5, both still improving at epoch 30) and
 # +1.5 on the photographs (3e-4 and 1e-4: +1.0 and +1.2), keeping epochs 1-16.
+# The frames shifted by up to 2 pixels (max_shift; benchmarks/study_finetune_shift.py, on
+# the development split of the photographs' train/, DBN seeds 0 / 1 / 2): 35.5 / 35.5 /
+# 33.5 % against 28.5 / 29.7 / 28.5 % without shifts (1 pixel: 31.3 / 30.9 / -, 3 pixels:
+# - / 34.8 / -); on the development world 77.5 % against 78.1 % (1 pixel: 78.1 %).
 DEFAULT_FINE_TUNE = {"learning_rate": 1e-3, "batch_size": 100, "max_epochs": 30,
-                     "patience": 5, "max_shift": 0}
+                     "patience": 5, "max_shift": 2}
 
 _ADAM_BETAS, _ADAM_EPS = (0.9, 0.999), 1e-8
 

@@ -264,8 +264,11 @@ class PlaceRecognizer(ClassifierMixin, TransformerMixin, BaseEstimator):
         of each run in 20 blocks, every 5th photograph). The novelty model keeps the
         generative DBN (``novelty_dbn_``). Needs ``features="dbn"``, ``head="softmax"``.
     fine_tune_params : dict or None, default=None
-        Any of ``learning_rate``, ``batch_size``, ``max_epochs``, ``patience`` of
-        :func:`~tinyplaces.recognition.finetune.fine_tune`; None: ``DEFAULT_FINE_TUNE``.
+        Any of ``learning_rate``, ``batch_size``, ``max_epochs``, ``patience`` and
+        ``max_shift`` (the training frames shifted by random whole pixels, up to this
+        many each way, drawn anew each epoch; 0: as they are) of
+        :func:`~tinyplaces.recognition.finetune.fine_tune`; the others from
+        ``DEFAULT_FINE_TUNE`` (max_shift 2).
     threshold : float in [0, 1] or None, default=0.55
         Default confidence threshold of :meth:`predict` (softmax head only).
     unknown_label : str, default="unknown"
