@@ -10,6 +10,10 @@ other 1,250 a room, then per variant fits the head: the softmax alone
 mirror images as they are, today's fine-tuning; s > 0: each batch's frames shifted by
 up to s pixels each way, drawn anew each epoch, as the CNN trains). Prints one JSON line
 per variant: accuracy on the held-out 1,500, the epoch kept, seconds and the load.
+
+``--final`` scores the choice once on ``eval/`` instead: the same variants with the
+alphabet and the heads fitted on all 9,000 photographs of ``train/`` (as
+``PlaceRecognizer(fine_tune=True).fit`` does; the softmax alone is ``PlaceRecognizer()``).
 """
 
 import argparse
@@ -35,6 +39,8 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--shifts", type=int, nargs="+", default=[0, 1, 2])
+    ap.add_argument("--final", action="store_true",
+                    help="fit on all of train/ and score eval/ (once, for the choice)")
     args = ap.parse_args()
     import torch
     from threadpoolctl import threadpool_limits
@@ -50,6 +56,12 @@ def main():
     tiny, index = cached_tiny_images(load_image_folder(PHOTOS / "train"))
     tiny, labels = _as_tiny(tiny), np.asarray(index["label"])
     tr, held = development_split(labels)
+    if args.final:
+        ev_tiny, ev_index = cached_tiny_images(load_image_folder(PHOTOS / "eval"))
+        tiny = np.concatenate([tiny, _as_tiny(ev_tiny)])
+        labels = np.concatenate([labels, np.asarray(ev_index["label"])])
+        tr = np.r_[np.ones(len(tr), bool), np.zeros(len(ev_tiny), bool)]
+        held = ~tr
     t0 = time.perf_counter()
     rec = PlaceRecognizer(**RECOMMENDED, backend="torch",
                           random_state=args.seed).fit_features(tiny[tr])
@@ -63,6 +75,7 @@ def main():
         acc = rec.score(tiny[held], labels[held])
         history = getattr(rec, "fine_tune_history_", {})
         print(json.dumps({"seed": args.seed, "variant": name, "accuracy": acc,
+                          "scored_on": "eval/" if args.final else "development split",
                           "best_epoch": history.get("best_epoch"),
                           "s": time.perf_counter() - t0, "alphabet_s": alphabet_s,
                           "load": os.getloadavg()}), flush=True)
