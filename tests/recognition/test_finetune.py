@@ -252,9 +252,11 @@ def test_fine_tuning_with_shifts_trains_on_shifted_frames_and_stops_on_the_frame
     with pytest.raises(InputError, match="max_shift needs the frames"):
         fine_tune(steps["dbn"], steps["scale"], head, rec._whiten(X), y, held, max_shift=1,
                   **kw)
-    params = {"hidden_layer_sizes": (32, 16), "n_iter": 2, "random_state": 0,
-              "fine_tune": True, "fine_tune_params": {"max_shift": 1, "max_epochs": 3}}
-    a, b = PlaceRecognizer(**params).fit(X, y), PlaceRecognizer(**params).fit(X, y)
-    np.testing.assert_array_equal(a.predict_proba(X), b.predict_proba(X))
-    unshifted = PlaceRecognizer(**{**params, "fine_tune_params": {"max_epochs": 3}}).fit(X, y)
-    assert a.fine_tune_history_["train_loss"] != unshifted.fine_tune_history_["train_loss"]
+    # the recognizer (its features as fitted above): seeded, and the shifts change the path
+    runs = []
+    for shift in (1, 1, 0):
+        rec.set_params(fine_tune=True, fine_tune_params={"max_shift": shift, "max_epochs": 3})
+        rec.fit_head(X, y)
+        runs.append((rec.predict_proba(X), rec.fine_tune_history_["train_loss"]))
+    np.testing.assert_array_equal(runs[0][0], runs[1][0])
+    assert runs[0][1] == runs[1][1] != runs[2][1]
