@@ -159,7 +159,9 @@ def main(argv=None):
     results = {k: min(v) for k, v in times.items()}
 
     load = [round(x, 2) for x in load_before + os.getloadavg()]
-    ours_keys = [k for k in results if k.startswith("tinyplaces")]
+    # the float32 targets are judged on float32 backends (the bfloat16 row multiplies
+    # other, cheaper numbers; its own ratios are printed beside them)
+    ours_keys = [k for k in results if k.startswith("tinyplaces") and not k.endswith("_bf16")]
     fastest = min(ours_keys, key=results.get)
     bare_best = min(v for k, v in results.items() if k.startswith("bare"))
     ratios = {
@@ -185,7 +187,7 @@ def main(argv=None):
           f"average {load[0]:.1f} before, {load[3]:.1f} after")
     for k, v in results.items():
         print(f"  {k:24s} {v:7.3f} s   ({v / results['bare_gemm']:.2f}x bare NumPy GEMM)")
-    print(f"  fastest tinyplaces: {fastest}")
+    print(f"  fastest float32 tinyplaces: {fastest}")
     for (name, ok), (value, target) in zip(targets.items(), [
             (f"{ratios['fastest_over_bare_gemm']:.2f}x", "<= 1.3x"),
             (f"{ratios['sklearn_over_fastest']:.2f}x", ">= 3x"),
@@ -198,8 +200,10 @@ def main(argv=None):
     print(f"  bound of the 3x target in float32: scikit-learn / the faster bare products "
           f"{bound:.2f}x (no float32 CD-1 epoch beats scikit-learn by more)")
     if "tinyplaces_torch_cpu_bf16" in results:
-        print(f"  torch, bfloat16 products: {ratios['sklearn_over_torch_bf16']:.2f}x faster "
-              f"than scikit-learn, {ratios['torch_over_torch_bf16']:.2f}x float32 torch")
+        bf = ratios["sklearn_over_torch_bf16"]
+        print(f"  torch, bfloat16 products: {bf:.2f}x faster than scikit-learn (the 3x target "
+              f"with bfloat16 products: {'met' if bf >= 3 else 'NOT met'}), "
+              f"{ratios['torch_over_torch_bf16']:.2f}x float32 torch")
     profile_rows = None
     if args.profile and torch_version is not None:
         def make(e):

@@ -238,3 +238,10 @@ def test_settings_rows_are_a_table_with_the_comparisons_said():
            "against 11.5 px" in text and "target <= 0.5: localized" in text
     assert "![Figure 2 of the recommended settings](fig2_filters_recommended.png)" in text
     assert R._settings_lines({}, 0.55) == []
+    # what fine-tuning trained on, as the run recorded it (none recorded: as they are)
+    assert "training run only, on its frames as they are, stopped early" in text
+    results["settings_rows"]["settings"] = {"fine_tune_params": {"max_shift": 2}}
+    text = "\n".join(R._settings_lines(results, 0.55))
+    assert "on its frames shifted by up to 2 pixels (drawn anew each epoch)" in text
+    results["settings_rows"]["settings"] = {"fine_tune_params": {"max_shift": 0}}
+    assert "on its frames as they are" in "\n".join(R._settings_lines(results, 0.55))

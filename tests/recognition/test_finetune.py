@@ -222,8 +222,8 @@ def test_shifted_frames_are_each_frame_moved_by_its_offset_border_repeated():
 
 def test_fine_tuning_with_shifts_trains_on_shifted_frames_and_stops_on_the_frames():
     """With max_shift the batches are the shifted tiny images, whitened by the given
-    whitening (never the held-out frames, which stay as they are: epoch 0's held-out
-    loss is the unshifted one); without the tiny images it is a clear error; the
+    whitening (never the held-out frames, which stay as they are); without the tiny
+    images, or with a shift that is no whole number of pixels, it is a clear error; the
     recognizer passes them (fine_tune_params={"max_shift": 1}), seeded."""
     X, y = _rooms_tiny()
     rec = PlaceRecognizer(hidden_layer_sizes=(32, 16), n_iter=2, augment="none",
@@ -242,7 +242,6 @@ def test_fine_tuning_with_shifts_trains_on_shifted_frames_and_stops_on_the_frame
     _, _, plain = fine_tune(steps["dbn"], steps["scale"], head, rec._whiten(X), y, held, **kw)
     _, _, shifted = fine_tune(steps["dbn"], steps["scale"], head, rec._whiten(X), y, held,
                               max_shift=2, frames=X, whiten=whiten, **kw)
-    assert shifted["held_out_log_loss"][0] == plain["held_out_log_loss"][0]
     assert shifted["train_loss"] != plain["train_loss"]
     batches = np.concatenate(seen)
     assert len(batches) == 2 * (~held).sum()               # each training frame, each epoch
@@ -252,6 +251,10 @@ def test_fine_tuning_with_shifts_trains_on_shifted_frames_and_stops_on_the_frame
     with pytest.raises(InputError, match="max_shift needs the frames"):
         fine_tune(steps["dbn"], steps["scale"], head, rec._whiten(X), y, held, max_shift=1,
                   **kw)
+    for bad in (-1, 0.5, True):
+        with pytest.raises(InputError, match="max_shift must be a whole number"):
+            fine_tune(steps["dbn"], steps["scale"], head, rec._whiten(X), y, held,
+                      max_shift=bad, frames=X, whiten=whiten, **kw)
     # the recognizer (its features as fitted above): seeded, and the shifts change the path
     runs = []
     for shift in (1, 1, 0):

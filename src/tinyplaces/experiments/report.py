@@ -236,10 +236,9 @@ def _settings_lines(results, thr):
              "0.5) and L1 weight decay 0.005, chosen on the development world and the "
              "photographs, not on this data unless it is one of them. Fine-tuned: that "
              "DBN and the softmax trained together by back-propagation on the cell's "
-             "training run only, on its frames shifted by up to "
-             f"{_fine_tune_shift(results)} pixels (drawn anew each epoch), stopped early "
-             "on time-contiguous blocks of it held out from training. Epochs and frames "
-             "as the run's mode says.", "",
+             f"training run only, {_fine_tune_frames(results)}, stopped early on "
+             "time-contiguous blocks of it held out from training. Epochs and frames as "
+             "the run's mode says.", "",
              "| lab | trained on | " + " | ".join(_SETTINGS_ROWS[k] for k in rows)
              + " | fine-tuning: epoch kept, s |",
              "|---" * (len(rows) + 3) + "|"]
@@ -276,14 +275,15 @@ def _settings_lines(results, thr):
     return lines + [""]
 
 
-def _fine_tune_shift(results):
-    """The fine-tuning's ``max_shift`` of the run (its ``fine_tune_params``, else the
-    default of this version)."""
-    from tinyplaces.recognition.finetune import DEFAULT_FINE_TUNE
-
+def _fine_tune_frames(results):
+    """What the run's fine-tuning trained on, from its recorded ``fine_tune_params``
+    (``max_shift``; runs recorded before it existed trained on the frames as they are)."""
     params = (results.get("settings_rows", {}).get("settings", {}).get("fine_tune_params")
               or {})
-    return params.get("max_shift", DEFAULT_FINE_TUNE["max_shift"])
+    shift = params.get("max_shift", 0)
+    if not shift:
+        return "on its frames as they are"
+    return f"on its frames shifted by up to {shift} pixels (drawn anew each epoch)"
 
 
 def _minus(value, summary, row):

@@ -177,6 +177,9 @@ class TorchBackend:
         # between its updates, see track_weights) and their results are rounded to
         # bfloat16 before they join the float32 (or float64) working arrays; every
         # other operation, the weights, their velocity and the biases stay in ``dtype``
+        if precision not in ("float32", "bfloat16"):
+            raise InputError(f"Unknown training precision {precision!r}; expected "
+                             "'float32' or 'bfloat16'.")
         self.low = torch.bfloat16 if precision == "bfloat16" else None
         self._W = self._W_low = None
 

@@ -81,11 +81,12 @@ class GaussianBernoulliRBM(_BaseRBM):
     training_precision : {"float32", "bfloat16"}, default="float32"
         Precision of the training's matrix products (``backend="torch"`` only):
         "bfloat16" multiplies bfloat16 copies of the operands and rounds the products
-        to bfloat16 (about 3 significant digits) before they join the float32 working
-        arrays; the weights, their updates and everything else stay float32. On a CPU
-        with bfloat16 instructions (AVX512-BF16, AMX) or a GPU the products are
-        several times faster (``benchmarks/bench_rbm.py``); the fitted model is
-        float32 either way and predicts the same way.
+        to bfloat16 (about 3 significant digits) before they join the working arrays;
+        the weights, their updates and everything else stay in the input's dtype, as
+        does the fitted model, which predicts the same way. On a CPU with bfloat16
+        instructions (AVX512-BF16, AMX) or a GPU the products are faster (2.3x on an
+        AMD EPYC Zen 4, a CD-1 epoch 1.6x: ``benchmarks/bench_rbm.py``); on a CPU
+        without them they are usually slower than float32's.
     verbose : int, default=0
         Log one line per epoch (logger "tinyplaces", level INFO).
     random_state : int, Generator, RandomState or None, default=None

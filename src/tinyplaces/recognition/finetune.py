@@ -242,7 +242,7 @@ def fine_tune(dbn, scaler, head, V, y, held, *, C, learning_rate=1e-3, batch_siz
         Tiny images (m, 768) -> whitened frames (m, 768), as ``V`` was made (needed
         with ``max_shift``).
     random_state : int, Generator, RandomState or None
-        Seeds the order of the mini-batches.
+        Seeds the order of the mini-batches and the shifts.
 
     Returns
     -------
@@ -259,6 +259,10 @@ def fine_tune(dbn, scaler, head, V, y, held, *, C, learning_rate=1e-3, batch_siz
     if not held.any() or not len(train):
         raise InputError(f"fine_tune needs frames to train on and frames held out to stop "
                          f"on; got {len(train)} and {int(held.sum())}.")
+    if isinstance(max_shift, bool) or not isinstance(max_shift, (int, np.integer)) \
+            or max_shift < 0:
+        raise InputError(f"fine_tune: max_shift must be a whole number of pixels >= 0; "
+                         f"got {max_shift!r}.")
     if max_shift and (frames is None or whiten is None or len(frames) != len(held)):
         raise InputError("fine_tune: max_shift needs the frames' tiny images (frames, one "
                          "per row of V) and the whitening (whiten).")
