@@ -318,17 +318,14 @@ def _signs(be, n, n_pos):
 
 def get_backend(name, dtype, device="cpu", precision="float32"):
     """Return the backend called ``name`` ("numpy" or "torch") for arrays of ``dtype``;
-    ``precision`` "bfloat16" (torch only) for bfloat16 products."""
-    if precision not in ("float32", "bfloat16"):
-        raise InputError(f"Unknown training precision {precision!r}; expected 'float32' "
-                         "or 'bfloat16'.")
+    ``precision`` "bfloat16" (torch only, checked by TorchBackend) for bfloat16 products."""
     if name == "numpy":
         if device not in (None, "cpu"):
             raise InputError(f"The numpy backend runs on the CPU only; got device={device!r}."
                              " Use backend='torch' for a GPU.")
         if precision != "float32":
-            raise InputError("training_precision='bfloat16' needs backend='torch' (NumPy "
-                             "has no bfloat16 products); got backend='numpy'.")
+            raise InputError(f"training_precision={precision!r} needs backend='torch' "
+                             "(NumPy has only float32 products); got backend='numpy'.")
         return NumpyBackend(dtype)
     if name == "torch":
         try:

@@ -199,7 +199,7 @@ def shifted_frames(T, rng, max_shift, shape=(24, 32)):
     """Each tiny image of ``T`` (m, 768) shifted by its own random whole-pixel offset
     (dy, dx), each uniform in ``[-max_shift, max_shift]``, the border repeated (as
     :class:`~tinyplaces.recognition.cnn.TinyCNN` shifts its training images); (m, 768)."""
-    m, (h, w), s = len(T), shape, int(max_shift)
+    m, (h, w), s = len(T), shape, max_shift
     padded = np.pad(T.reshape(m, h, w), ((0, 0), (s, s), (s, s)), mode="edge")
     dy, dx = rng.integers(-s, s + 1, size=(2, m))
     rows = np.arange(h)[None, :] + (s + dy)[:, None]                # (m, h)
