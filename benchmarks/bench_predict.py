@@ -5,7 +5,8 @@ quality 82, like the camera's); ``--noise`` uses random noisy scenes instead, wh
 compress worse and decode slower.
 
 Measures, for a PlaceRecognizer of the recommended settings (``PlaceRecognizer()``:
-768-512-128, both layers' codes, softmax head, the novelty model):
+768-512-128, both layers' codes, softmax head, fine-tuned as it is from 1,000 training
+frames, the novelty model):
 
 - batch throughput: ``rec.predict(paths)`` on all frames at once, frames per second;
 - one-at-a-time latency (what a robot sees per frame): ``rec.predict([path])`` then
@@ -120,8 +121,12 @@ def main():
             paths, labels = make_jpegs(tmp, args.frames, rng)
         else:
             paths, labels = sim_jpegs(tmp, args.frames)
-        # training epochs do not change prediction cost; the architecture does
-        rec = PlaceRecognizer(n_iter=1, random_state=0).fit(paths[:400], labels[:400])
+        # training epochs do not change prediction cost; the architecture does. A default
+        # recognizer trained on 1,000 frames or more is fine-tuned (fine_tune="auto"), and
+        # then the novelty model's DBN is no longer the classifier's: frames are coded
+        # twice with novelty on. Fine-tuned here (one epoch) so that the path is that one.
+        rec = PlaceRecognizer(n_iter=1, fine_tune=True, fine_tune_params={"max_epochs": 1},
+                              random_state=0).fit(paths[:400], labels[:400])
         rec.predict(paths[:20])  # warm-up (imports, caches)
 
         t0 = time.perf_counter()

@@ -260,12 +260,21 @@ def rff(P, kind="h1", n_features=1000, gamma=None, C=0.1, seed=0, **kw):
     return lambda key: (lambda X, Y: (phi(X) - phi(Y)) @ w)(*_pairs(P, key, kind))
 
 
-def library(P, seed=0, **kw):
+def library(P, seed=0, augment=(), **kw):
     """The library's OrientationMLP (its defaults but ``kw``), as
-    PlaceRecognizer(random_state=seed) fits it."""
+    PlaceRecognizer(random_state=seed) fits it; ``augment`` adds upright copies of the
+    training frames: ``"mirror"`` their mirror images (left to right: still upright),
+    ``"shift"`` copies of the frames (and mirrors) shifted by up to 2 pixels each way."""
+    from tinyplaces.preprocessing import mirror_images
+    from tinyplaces.recognition.finetune import shifted_frames
     from tinyplaces.recognition.novelty import OrientationMLP
 
-    net = OrientationMLP(random_state=seed, **kw).fit(P["T_fit"])
+    T = P["T_fit"]
+    if "mirror" in augment:
+        T = np.concatenate([T, mirror_images(T)])
+    if "shift" in augment:
+        T = np.concatenate([T, shifted_frames(T, np.random.default_rng(seed), 2)])
+    net = OrientationMLP(random_state=seed, **kw).fit(T)
     return lambda key: net.decision_function(P[f"T_{key}"])
 
 
@@ -290,6 +299,10 @@ CANDIDATES = {
     "OrientationMLP 2000 frames": (library, {"max_frames": 2000}),
     "OrientationMLP 3000 frames": (library, {"max_frames": 3000}),
     "OrientationMLP 100 it": (library, {"max_iter": 100}),
+    "OrientationMLP + mirrors": (library, {"augment": ("mirror",)}),
+    "OrientationMLP + mirrors + shifts": (library, {"augment": ("mirror", "shift")}),
+    "OrientationMLP + mirrors, 64 hidden": (library, {"augment": ("mirror",),
+                                                      "hidden": 64}),
     "present": (present, {}),
     "linear h1 C=0.1": (linear, {}),
     "siamese h1 16": (siamese, {"hidden": 16}),

@@ -89,8 +89,10 @@ def test_onnx_on_real_photographs():
     rows = np.linspace(0, len(index) - 1, 1000).round().astype(int)
     index = index[rows]
     X = TinyImages(n_jobs=1).transform(index)                       # real tiny images
-    rec = PlaceRecognizer(n_iter=20, random_state=0, whitening_params=UNIT).fit(
-        X, index["label"])
+    # 1,000 frames: fine-tuned, as the default recognizer is (3 epochs at most, for time)
+    rec = PlaceRecognizer(n_iter=20, random_state=0, whitening_params=UNIT,
+                          fine_tune_params={"max_epochs": 3}).fit(X, index["label"])
+    assert rec.fine_tuned_
     np.testing.assert_allclose(_run(to_onnx(rec), X), rec.predict_proba(X), atol=TOL, rtol=0)
 
 

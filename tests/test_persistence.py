@@ -319,7 +319,7 @@ def test_a_model_saved_before_both_layers_codes_and_the_last_two_statistics_load
     top = {"layer_params": default_dbn_params(2)["layer_params"]}    # output="top"
     rec = PlaceRecognizer(hidden_layer_sizes=(24, 12), n_iter=2, dbn_params=top,
                           whitening_params={"epsilon": 0.1, "unit_variance": True},
-                          random_state=0).fit(X, y)
+                          fine_tune=False, random_state=0).fit(X, y)   # as models were
     path = save(rec, tmp_path / "new.safetensors")
     with safe_open(str(path), framework="np") as f:
         meta, arrays = f.metadata(), {k: f.get_tensor(k) for k in f.keys()}
@@ -334,6 +334,7 @@ def test_a_model_saved_before_both_layers_codes_and_the_last_two_statistics_load
                 done.add("output")
             elif kind.endswith(".PlaceRecognizer"):
                 del node["fitted"]["__dict__"]["novelty_neighbours_"]
+                del node["fitted"]["__dict__"]["fine_tuned_"]   # before fine_tune="auto"
                 done.add("bank")
             elif kind.endswith(".NoveltyDetector"):
                 fitted = node["fitted"]["__dict__"]

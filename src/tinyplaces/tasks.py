@@ -50,7 +50,7 @@ def _training_split(path):
 def train_model(data, model_path, *, labs=None, parts=None, sequences=None, conditions=None,
                 features="dbn", head="softmax", hidden_layer_sizes=(512, 128), n_iter=100,
                 C=None, cnn_params=None, max_frames=None, backend="numpy", device="cpu",
-                calibration="none", fine_tune=False, augment="flip", random_state=0,
+                calibration="none", fine_tune="auto", augment="flip", random_state=0,
                 cache=None, topic=None, labels=None):
     """Fit a PlaceRecognizer on a data set (its ``train/`` if it has one) and save it.
 

@@ -78,6 +78,16 @@ def test_train_fine_tune(tmp_path, monkeypatch_session):
     assert rec.fine_tune and set(rec.fine_tune_history_) == {
         "held_out_log_loss", "train_loss", "best_epoch"}
     assert hasattr(rec, "novelty_dbn_")   # the generative DBN, for the novelty model
+    # without the flag: the recognizer's "auto" (fine-tuned from 1,000 training frames)
+    result = runner.invoke(app, ["train", str(world), "-o", str(out), *FAST])
+    assert result.exit_code == 0, result.output
+    rec = load(out)
+    n = int(result.output.split(": ")[1].split(" frames")[0])
+    assert rec.fine_tune == "auto" and rec.fine_tuned_ == (n >= 1000)
+    result = runner.invoke(app, ["train", str(world), "-o", str(out), "--no-fine-tune",
+                                 *FAST])
+    assert result.exit_code == 0, result.output
+    assert load(out).fine_tune is False and not load(out).fine_tuned_
     result = runner.invoke(app, ["train", str(world), "-o", str(out), "--fine-tune",
                                  "--head", "svm", *FAST])
     assert result.exit_code == 1 and "--fine-tune needs" in result.output

@@ -226,10 +226,17 @@ def test_settings_rows_are_a_table_with_the_comparisons_said():
     assert "| labA | cloudy | 70.0 | 74.0 | 72.0 | 73.0 | 69.0 | 3, 1.2 |" in text
     assert "| **mean** (1 cells) | | **70.0** | **74.0** | **72.0** |" in text
     assert "paper's alphabet 8 s, the recommended 12 s" in text
-    assert "Recommended vs the paper's settings: +4.0 points — the recommended row " \
-           "beats the paper's row here" in text
-    assert "Fine-tuned vs recommended: -2.0 points — fine-tuning does not beat" in text
-    assert "pixels by >= 3 points': +1.0 points — not met." in text
+    # the recommended row is the fine-tuned one (PlaceRecognizer()'s default)
+    assert "Recommended (fine-tuned) vs the paper's settings: +2.0 points — the " \
+           "recommended row beats the paper's row here; the softmax alone on the " \
+           "recommended alphabet +4.0." in text
+    assert "Fine-tuned vs the softmax alone: -2.0 points — fine-tuning does not beat" in text
+    assert "pixels by >= 3 points': -1.0 points — not met (the softmax alone on the " \
+           "alphabet: +1.0)." in text
+    cells[0]["fine_tuned"]["no_threshold"] = summary["fine_tuned"]["no_threshold"] = 0.77
+    assert "pixels by >= 3 points': +4.0 points — met (the softmax alone" in "\n".join(
+        R._settings_lines(results, 0.55))
+    cells[0]["fine_tuned"]["no_threshold"] = summary["fine_tuned"]["no_threshold"] = 0.72
     assert "fig2_filters_recommended" not in text                 # no locality, no figure
     results["settings_rows"]["dbn"] = {"locality": {
         "median_spread": 2.0, "random_median_spread": 11.5, "ratio_to_random": 0.17}}

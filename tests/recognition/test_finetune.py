@@ -202,6 +202,30 @@ def test_fine_tune_needs_the_dbn_and_the_softmax():
         PlaceRecognizer(fine_tune=True, fine_tune_params={"epochs": 3}).fit(X, y)
 
 
+def test_fine_tune_auto_fine_tunes_from_1000_frames_where_it_applies():
+    """``fine_tune="auto"`` (the default) is ``fine_tune=True`` from 1,000 training
+    frames, ``False`` below, and the softmax alone wherever fine-tuning does not apply
+    (the SVM, the pixels) instead of an error; ``fine_tuned_`` says which was done."""
+    X, y = _rooms_tiny(334)                                           # 1,002 frames
+    kw = {"hidden_layer_sizes": (16, 8), "n_iter": 1, "random_state": 0,
+          "fine_tune_params": {"max_epochs": 2}}
+    auto = PlaceRecognizer(**kw)
+    assert auto.fine_tune == "auto"
+    auto.fit(X, y)
+    tuned = PlaceRecognizer(fine_tune=True, **kw).fit(X, y)
+    assert auto.fine_tuned_ and tuned.fine_tuned_ and hasattr(auto, "fine_tune_history_")
+    np.testing.assert_array_equal(auto.predict_proba(X), tuned.predict_proba(X))
+    few = slice(0, 999)
+    auto.fit_head(X[few], y[few])                                     # 999 frames
+    plain = PlaceRecognizer(fine_tune=False, **kw).fit_features(X).fit_head(X[few], y[few])
+    assert not auto.fine_tuned_ and not plain.fine_tuned_
+    assert not hasattr(auto, "fine_tune_history_")
+    np.testing.assert_array_equal(auto.predict_proba(X), plain.predict_proba(X))
+    for other in ({"head": "svm"}, {"features": "pixels"}):
+        rec = PlaceRecognizer(**kw, **other).fit(X, y)
+        assert not rec.fine_tuned_
+
+
 def test_shifted_frames_are_each_frame_moved_by_its_offset_border_repeated():
     """Oracle: each output pixel is the input pixel at (i + dy, j + dx), clamped to the
     image (the border repeated), for the offsets the generator draws."""

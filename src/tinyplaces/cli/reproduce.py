@@ -68,8 +68,8 @@ def reproduce(
     if rows:
         r = rows["summary"]
         typer.echo(f"paper's settings {_pct(r['paper']['no_threshold'])} | recommended "
-                   f"{_pct(r['recommended']['no_threshold'])} | fine-tuned "
-                   f"{_pct(r['fine_tuned']['no_threshold'])} | pixels (recommended "
+                   f"(fine-tuned) {_pct(r['fine_tuned']['no_threshold'])} | its softmax "
+                   f"alone {_pct(r['recommended']['no_threshold'])} | pixels (recommended "
                    f"whitening) {_pct(r['pixels']['no_threshold'])}")
     nv = results.get("novelty")
     if nv:

@@ -52,10 +52,11 @@ def train(
     calibration: Annotated[str, typer.Option(
         "--calibration", help="none or temperature (one temperature fitted on blocks of "
                               "the training runs held out from the classifier).")] = "none",
-    fine_tune: Annotated[bool, typer.Option(
-        "--fine-tune", help="Fine-tune the DBN and the softmax together by "
-        "back-propagation, stopping early on blocks of the training runs held out of "
-        "training (features dbn, head softmax).")] = False,
+    fine_tune: Annotated[bool | None, typer.Option(
+        "--fine-tune/--no-fine-tune", help="Fine-tune the DBN and the softmax together "
+        "by back-propagation, stopping early on blocks of the training runs held out of "
+        "training (features dbn, head softmax). Default: where it applies, from 1,000 "
+        "training frames.", show_default=False)] = None,
     augment: Annotated[str, typer.Option(
         "--augment", help="flip: the whitening, the DBN and the classifier learn from "
                           "each frame and its mirror image (the default); none: the "
@@ -94,7 +95,8 @@ def train(
                        features=features, head=head, hidden_layer_sizes=sizes,
                        cnn_params=None if epochs is None else {"n_epochs": epochs},
                        n_iter=n_iter, C=c, max_frames=max_frames, backend=backend,
-                       device=device, calibration=calibration, fine_tune=fine_tune,
+                       device=device, calibration=calibration,
+                       fine_tune="auto" if fine_tune is None else fine_tune,
                        augment=augment, random_state=seed,
                        topic=topic, labels=labels)
     typer.echo(f"saved {info['model']}: {info['n_frames']} frames, rooms "

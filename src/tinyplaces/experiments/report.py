@@ -212,8 +212,8 @@ def _table1_lines(results, thr):
 
 _SETTINGS_ROWS = {
     "paper": "paper's settings (the rows above)",
-    "recommended": "recommended settings",
-    "fine_tuned": "recommended + fine-tuned",
+    "recommended": "recommended alphabet, softmax alone",
+    "fine_tuned": "recommended, fine-tuned (PlaceRecognizer())",
     "pixels": "pixels, recommended whitening",
     "paper_pixels": "pixels, paper's whitening"}
 
@@ -233,12 +233,14 @@ def _settings_lines(results, thr):
              "decay 0.0002 in both layers, momentum (ZCA epsilon 0.01). The recommended "
              "ones (PlaceRecognizer's defaults): 768-512-128, ZCA epsilon 0.001 at unit "
              "variance, first layer at learning rate 0.01 with sparsity target 0.05 (cost "
-             "0.5) and L1 weight decay 0.005, chosen on the development world and the "
-             "photographs, not on this data unless it is one of them. Fine-tuned: that "
-             "DBN and the softmax trained together by back-propagation on the cell's "
-             f"training run only, {_fine_tune_frames(results)}, stopped early on "
-             "time-contiguous blocks of it held out from training. Epochs and frames as "
-             "the run's mode says.", "",
+             "0.5) and L1 weight decay 0.005, mirror images, and that DBN and the softmax "
+             "then fine-tuned together by back-propagation on the cell's training run "
+             f"only, {_fine_tune_frames(results)}, stopped early on time-contiguous blocks "
+             "of it held out from training (fine_tune='auto': from 1,000 training "
+             "frames); chosen on the development world and the photographs, not on this "
+             "data unless it is one of them. 'Softmax alone': the same alphabet without "
+             "the fine-tuning (fine_tune=False). Epochs and frames as the run's mode "
+             "says.", "",
              "| lab | trained on | " + " | ".join(_SETTINGS_ROWS[k] for k in rows)
              + " | fine-tuning: epoch kept, s |",
              "|---" * (len(rows) + 3) + "|"]
@@ -263,15 +265,18 @@ def _settings_lines(results, thr):
         lines += [*_locality_lines(loc, "The recommended alphabet's first-layer features"),
                   "![Figure 2 of the recommended settings](fig2_filters_recommended.png)", ""]
     rec, ft = sm["recommended"]["no_threshold"], sm["fine_tuned"]["no_threshold"]
-    lines.append(f"- Recommended vs the paper's settings: {_signed(_minus(rec, sm, 'paper'))} "
-                 f"points — the recommended row "
-                 f"{_compare(_minus(rec, sm, 'paper'))} the paper's row here.")
-    lines.append(f"- Fine-tuned vs recommended: {_signed(ft - rec)} points — fine-tuning "
-                 f"{_compare(ft - rec)} the generative DBN here.")
-    gap = rec - sm["pixels"]["no_threshold"]
+    lines.append(f"- Recommended (fine-tuned) vs the paper's settings: "
+                 f"{_signed(_minus(ft, sm, 'paper'))} points — the recommended row "
+                 f"{_compare(_minus(ft, sm, 'paper'))} the paper's row here; the softmax "
+                 f"alone on the recommended alphabet {_signed(_minus(rec, sm, 'paper'))}.")
+    lines.append(f"- Fine-tuned vs the softmax alone: {_signed(ft - rec)} points — "
+                 f"fine-tuning {_compare(ft - rec)} the generative DBN here.")
+    pix = sm["pixels"]["no_threshold"]
+    gap = ft - pix
     lines.append(f"- Target 'the recommended DBN softmax beats the same softmax on whitened "
                  f"pixels by >= 3 points': {_signed(gap)} points — "
-                 f"{'met' if gap >= 0.03 else 'not met'}.")
+                 f"{'met' if gap >= 0.03 else 'not met'} (the softmax alone on the "
+                 f"alphabet: {_signed(rec - pix)}).")
     return lines + [""]
 
 

@@ -95,7 +95,12 @@ DEFAULT_TINY = {"n_jobs": -1}
 #   the DBN and the classifier: a room seen from the mirrored pose is the same room
 #   (benchmarks/study_flip.py, docs/study_alphabet.md: +2.0 / +3.7 / +2.2 points on the
 #   photographs over three DBN seeds, -0.4 / -0.2 on the development world; the same
-#   flips lower the pixel softmax, whose rows keep the frames as they are).
+#   flips lower the pixel softmax, whose rows keep the frames as they are);
+# - the DBN and the softmax fine-tuned together (fine_tune="auto": from 1,000 training
+#   frames), on shifted frames (finetune.DEFAULT_FINE_TUNE, max_shift 2): on the
+#   photographs' development split 35.5 / 35.5 / 33.5 % against the softmax alone's
+#   28.9 / 27.8 / 27.1 % (three DBN seeds), on the development world level with it
+#   (benchmarks/study_finetune_shift.py, docs/study_alphabet.md).
 DEFAULT_WHITENING = {"epsilon": 0.001, "unit_variance": True}  # whitening_params=None
 # dbn_params=None: the first layer's settings below, the DBN's defaults above it
 _RECOMMENDED_FIRST_LAYER = {"learning_rate": 0.01, "sparsity_target": 0.05,
@@ -108,6 +113,7 @@ RECOMMENDED = {
     "whitening_params": DEFAULT_WHITENING,
     "dbn_params": DEFAULT_DBN,
     "augment": "flip",
+    "fine_tune": "auto",
 }
 
 # The paper's settings exactly (its section 5): 768-256-128, 100 epochs, batch 100,
@@ -124,6 +130,7 @@ PAPER = {
     "dbn_params": {"layer_params": [{"learning_rate": 0.002, "weight_decay": 0.0002},
                                     {"learning_rate": 0.002, "weight_decay": 0.0002}]},
     "augment": "none",
+    "fine_tune": False,
 }
 
 
@@ -146,6 +153,9 @@ _SVM_INTERCEPT_SCALING = 100.0
 # fewest frames for which it is done (see PlaceRecognizer.fit_features).
 _NOVELTY_HELD_OUT = 0.1
 _NOVELTY_MIN_FRAMES = 1000
+# The fewest frames from which fine_tune="auto" fine-tunes (the same rule: 20 % held out
+# of 1,000 frames is 200 to stop on).
+_FINE_TUNE_MIN_FRAMES = 1000
 # Below it, the number of cross-fitting folds of the novelty model.
 _NOVELTY_FOLDS = 5
 
@@ -256,13 +266,21 @@ class PlaceRecognizer(ClassifierMixin, TransformerMixin, BaseEstimator):
         threshold.
     max_iter : int, default=1000
         Iterations of the classifier's solver.
-    fine_tune : bool, default=False
+    fine_tune : bool or "auto", default="auto"
         After the head, fine-tune DBN and softmax together by back-propagation
         (:mod:`tinyplaces.recognition.finetune`; the paper's future work), on the
         training frames only, stopping early on time-contiguous blocks of them held out
         of training (:func:`~tinyplaces.recognition.calibration.held_out_blocks`: 20 %
         of each run in 20 blocks, every 5th photograph). The novelty model keeps the
-        generative DBN (``novelty_dbn_``). Needs ``features="dbn"``, ``head="softmax"``.
+        generative DBN (``novelty_dbn_``). True needs ``features="dbn"``,
+        ``head="softmax"``. ``"auto"`` (the recommended settings): fine-tune where it
+        applies (``features="dbn"``, ``head="softmax"``) and the head learns from at
+        least 1,000 frames, as scikit-learn's ``early_stopping="auto"`` holds frames out
+        only where there are enough; with fewer, the softmax alone (the held-out blocks
+        would be a few dozen near-duplicate frames to stop on). Chosen on the
+        development data (``RECOMMENDED``): on the photographs' development split
+        +6.4 to +7.7 points over the softmax alone (three DBN seeds), on the
+        development world level with it. ``fine_tuned_`` says which was done.
     fine_tune_params : dict or None, default=None
         Any of ``learning_rate``, ``batch_size``, ``max_epochs``, ``patience`` and
         ``max_shift`` (the training frames shifted by random whole pixels, up to this
@@ -318,10 +336,13 @@ class PlaceRecognizer(ClassifierMixin, TransformerMixin, BaseEstimator):
         be set).
     novelty_dbn_ : DBN
         With ``features="pixels"`` or ``"cnn"``: a DBN fitted on the whitened frames
-        for the novelty model alone (the classifier does not see it); with
-        ``fine_tune=True``: the generative DBN, before fine-tuning.
+        for the novelty model alone (the classifier does not see it); where fine-tuned
+        (``fine_tuned_``): the generative DBN, before fine-tuning.
+    fine_tuned_ : bool
+        Whether :meth:`fit_head` fine-tuned the DBN and the softmax (``fine_tune``;
+        ``"auto"`` decides by the frames). A model saved before ``"auto"`` has none.
     fine_tune_history_ : dict
-        With ``fine_tune=True``: ``held_out_log_loss`` and ``train_loss`` per epoch
+        Where fine-tuned: ``held_out_log_loss`` and ``train_loss`` per epoch
         (epoch 0: before fine-tuning) and ``best_epoch``, the epoch kept.
     novelty_whitening_ : ZCAWhitening
         With ``features="cnn"`` only: the novelty model's own whitening.
@@ -379,7 +400,7 @@ class PlaceRecognizer(ClassifierMixin, TransformerMixin, BaseEstimator):
         "augment": [StrOptions({"flip", "none"})],
         "C": [Interval(Real, 0, None, closed="neither"), None],
         "max_iter": [Interval(Integral, 1, None, closed="left")],
-        "fine_tune": ["boolean"],
+        "fine_tune": ["boolean", StrOptions({"auto"})],
         "fine_tune_params": [dict, None],
         "threshold": [Interval(Real, 0, 1, closed="both"), None],
         "unknown_label": [str],
@@ -395,7 +416,7 @@ class PlaceRecognizer(ClassifierMixin, TransformerMixin, BaseEstimator):
     def __init__(self, head="softmax", features="dbn", hidden_layer_sizes=(512, 128),
                  n_iter=100, batch_size=100, dbn_params=None, cnn_params=None,
                  backend="numpy", tiny_params=None, whitening_params=None, augment="flip",
-                 C=None, max_iter=1000, fine_tune=False, fine_tune_params=None,
+                 C=None, max_iter=1000, fine_tune="auto", fine_tune_params=None,
                  threshold=DEFAULT_THRESHOLD, unknown_label="unknown",
                  temporal_smoothing=1.0, calibration="none",
                  novelty_quantile=DEFAULT_QUANTILE, novelty_ranking="models",
@@ -433,7 +454,7 @@ class PlaceRecognizer(ClassifierMixin, TransformerMixin, BaseEstimator):
         if self.features == "cnn" and self.head != "softmax":
             raise InputError(f"features='cnn' needs head='softmax' (the network ends in its "
                              f"own softmax); got head={self.head!r}.")
-        if self.fine_tune and (self.features != "dbn" or self.head != "softmax"):
+        if self.fine_tune is True and (self.features != "dbn" or self.head != "softmax"):
             raise InputError(f"fine_tune=True back-propagates through the DBN into the "
                              f"softmax: it needs features='dbn' and head='softmax'; got "
                              f"features={self.features!r}, head={self.head!r}.")
@@ -627,7 +648,8 @@ class PlaceRecognizer(ClassifierMixin, TransformerMixin, BaseEstimator):
             raise InputError(f"y must hold one label per image: got {y.size} labels for "
                              f"{F.shape[0]} images.")
         Fm = self._mirror_features(tiny)       # (n, d) with augment="flip", else None
-        if self.fine_tune:
+        self.fine_tuned_ = self._fine_tunes(len(y))
+        if self.fine_tuned_:
             head, self.temperature_ = self._fit_fine_tuned(tiny, F, y, _lengths_of(X, lengths),
                                                            Fm)
         elif self.features == "cnn":  # held-out tails for early stopping need the runs
@@ -652,6 +674,14 @@ class PlaceRecognizer(ClassifierMixin, TransformerMixin, BaseEstimator):
         elif hasattr(self, "hmm_"):
             del self.hmm_
         return self
+
+    def _fine_tunes(self, n):
+        """Whether :meth:`fit_head` on ``n`` frames fine-tunes (``fine_tune``: True, or
+        ``"auto"`` where it applies and there are at least 1,000 frames)."""
+        if self.fine_tune != "auto":
+            return bool(self.fine_tune)
+        return (self.features == "dbn" and self.head == "softmax"
+                and n >= _FINE_TUNE_MIN_FRAMES)
 
     def _fit_fine_tuned(self, tiny, F, y, lengths, Fm=None):
         """The head fitted on the frames kept by ``held_out_blocks``, then DBN and head
