@@ -264,7 +264,8 @@ def library(P, seed=0, augment=(), **kw):
     """The library's OrientationMLP (its defaults but ``kw``), as
     PlaceRecognizer(random_state=seed) fits it; ``augment`` adds upright copies of the
     training frames: ``"mirror"`` their mirror images (left to right: still upright),
-    ``"shift"`` copies of the frames (and mirrors) shifted by up to 2 pixels each way."""
+    ``"shift"`` copies of the frames (and mirrors) shifted by up to 2 pixels each way;
+    ``"shifted"`` replaces each frame by such a copy (as many frames as before)."""
     from tinyplaces.preprocessing import mirror_images
     from tinyplaces.recognition.finetune import shifted_frames
     from tinyplaces.recognition.novelty import OrientationMLP
@@ -274,6 +275,8 @@ def library(P, seed=0, augment=(), **kw):
         T = np.concatenate([T, mirror_images(T)])
     if "shift" in augment:
         T = np.concatenate([T, shifted_frames(T, np.random.default_rng(seed), 2)])
+    if "shifted" in augment:   # each frame at a random offset instead (as many frames)
+        T = shifted_frames(T, np.random.default_rng(seed), 2)
     net = OrientationMLP(random_state=seed, **kw).fit(T)
     return lambda key: net.decision_function(P[f"T_{key}"])
 
@@ -301,7 +304,11 @@ CANDIDATES = {
     "OrientationMLP 100 it": (library, {"max_iter": 100}),
     "OrientationMLP + mirrors": (library, {"augment": ("mirror",)}),
     "OrientationMLP + mirrors + shifts": (library, {"augment": ("mirror", "shift")}),
-    "OrientationMLP + mirrors, 64 hidden": (library, {"augment": ("mirror",),
+    "OrientationMLP + shifts": (library, {"augment": ("shift",)}),
+    "OrientationMLP on shifted frames": (library, {"augment": ("shifted",)}),
+    "OrientationMLP + shifts 100 it": (library, {"augment": ("shift",), "max_iter": 100}),
+    "OrientationMLP + shifts 150 it": (library, {"augment": ("shift",), "max_iter": 150}),
+    "OrientationMLP + mirrors 64 hidden": (library, {"augment": ("mirror",),
                                                       "hidden": 64}),
     "present": (present, {}),
     "linear h1 C=0.1": (linear, {}),

@@ -333,13 +333,37 @@ def test_orientation_gradient_is_the_derivative_of_its_loss():
 
 def test_orientation_fit_is_a_minimum_of_its_loss():
     X = upright_frames(60, seed=3)
-    net = OrientationMLP(hidden=4, alpha=0.01, max_iter=2000, random_state=0).fit(X)
+    net = OrientationMLP(hidden=4, alpha=0.01, max_iter=2000, max_shift=0,
+                         random_state=0).fit(X)
     theta = np.concatenate([net.coef_hidden_.ravel(), net.intercept_hidden_,
                             net.coef_output_])
     L, g = net._loss(theta, _standardised(X.reshape(60, -1)).astype(np.float32))
     assert net.loss_ == pytest.approx(L)
     assert np.abs(g).max() < 1e-3
     assert L < np.log(2)                       # better than telling nothing (s = 0)
+
+
+def test_orientation_fit_with_shifts_is_the_fit_on_the_frames_and_shifted_copies():
+    """``max_shift`` s: the network is the one fitted without shifts, from the same
+    start, on the frames followed by a copy of each shifted by its own offset (drawn
+    after the start by a generator seeded from the same random state), the border
+    repeated (``shifted_frames``, itself checked pixel by pixel)."""
+    from tinyplaces.recognition.finetune import shifted_frames
+
+    X = upright_frames(50, seed=6).reshape(50, -1)
+    net = OrientationMLP(hidden=3, max_iter=50, random_state=0).fit(X)
+    assert net.max_shift == 2
+    rs = np.random.RandomState(0)
+    rs.standard_normal(3 * 768 + 3)                        # the start: W, then a
+    copies = shifted_frames(X, np.random.default_rng(rs.randint(np.iinfo(np.int32).max)), 2)
+    assert not np.array_equal(copies, X)
+    ref = OrientationMLP(hidden=3, max_iter=50, max_shift=0, random_state=0).fit(
+        np.concatenate([X, copies]))
+    np.testing.assert_array_equal(net.coef_hidden_, ref.coef_hidden_)
+    np.testing.assert_array_equal(net.coef_output_, ref.coef_output_)
+    assert net.loss_ == ref.loss_
+    with pytest.raises(ValueError, match="max_shift"):
+        OrientationMLP(max_shift=-1).fit(X)
 
 
 def test_orientation_fits_on_at_most_max_frames_evenly_spaced():

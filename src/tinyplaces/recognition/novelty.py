@@ -146,6 +146,14 @@ _MIN_SCALE = {"clipped": 0.05}
 # development world (see DEVELOPERS.md).
 ORIENTATION_HIDDEN = 32
 ORIENTATION_ALPHA = 1e-4
+# Its training frames joined by copies shifted by up to this many pixels each way, and its
+# L-BFGS iterations at most; chosen on the development worlds of seeds 1 and 2 (sixth
+# session, benchmarks/study_orientation.py, DEVELOPERS.md): upside-down frames answered
+# novel or unknown 99.1 / 97.8 % without the copies (300 iterations), 99.4 / 99.0 % with
+# them (300), 99.5 / 99.1 % (150: half the fit's time); the false-novel rate within 0.1
+# point.
+ORIENTATION_SHIFT = 2
+ORIENTATION_MAX_ITER = 150
 
 # Codes in the neighbour statistic's bank (CodeNeighbours): at most this many of the
 # alphabet's frames, evenly spaced; chosen on the development world (see DEVELOPERS.md).
@@ -305,7 +313,11 @@ class OrientationMLP(BaseEstimator):
         L = 1/n sum_i log(1 + exp(s(t_i))) + alpha (|W|^2 + |a|^2)
 
     (each rotated copy, labelled "upside down", has the score ``-s(t_i)`` and the same
-    loss term: one sum covers both) with L-BFGS from a random start. The input is the
+    loss term: one sum covers both) with L-BFGS from a random start, over the training
+    frames and a copy of each shifted by a random whole-pixel offset of up to
+    ``max_shift`` each way (the border repeated; a robot's camera frames a room a few
+    pixels differently from run to run, and these copies teach the network that an
+    upright room shifted is still upright). The input is the
     standardised tiny image, not the whitened one: whitening flattens the low spatial
     frequencies (bright ceiling, dark floor) that tell up from down, and the
     standardisation drops brightness and contrast, which tell nothing about it.
@@ -316,13 +328,18 @@ class OrientationMLP(BaseEstimator):
         Hidden units ``k``.
     alpha : float, default=ORIENTATION_ALPHA
         L2 penalty of the weights (not of the hidden biases).
-    max_iter : int, default=300
+    max_iter : int, default=ORIENTATION_MAX_ITER
         L-BFGS iterations at most.
     max_frames : int or None, default=None
         Fit on at most this many frames, evenly spaced (adjacent frames of a run are
         near-duplicates; the fit's cost grows with the frames); None: all.
+    max_shift : int, default=ORIENTATION_SHIFT
+        Each training frame (of the ``max_frames``) is joined by a copy shifted by a
+        random offset ``(dy, dx)``, each uniform in ``[-max_shift, max_shift]``
+        (:func:`~tinyplaces.recognition.finetune.shifted_frames`); 0: the frames alone
+        (the network of models saved before, fitted for 300 iterations at most).
     random_state : int, RandomState instance or None, default=None
-        The initial weights.
+        The initial weights, then the shifts.
 
     Attributes
     ----------
@@ -343,15 +360,18 @@ class OrientationMLP(BaseEstimator):
         "alpha": [Interval(Real, 0, None, closed="left")],
         "max_iter": [Interval(Integral, 1, None, closed="left")],
         "max_frames": [Interval(Integral, 1, None, closed="left"), None],
+        "max_shift": [Interval(Integral, 0, None, closed="left")],
         "random_state": ["random_state"],
     }
 
-    def __init__(self, hidden=ORIENTATION_HIDDEN, alpha=ORIENTATION_ALPHA, max_iter=300,
-                 max_frames=None, random_state=None):
+    def __init__(self, hidden=ORIENTATION_HIDDEN, alpha=ORIENTATION_ALPHA,
+                 max_iter=ORIENTATION_MAX_ITER, max_frames=None, max_shift=ORIENTATION_SHIFT,
+                 random_state=None):
         self.hidden = hidden
         self.alpha = alpha
         self.max_iter = max_iter
         self.max_frames = max_frames
+        self.max_shift = max_shift
         self.random_state = random_state
 
     def _loss(self, theta, X):
@@ -384,11 +404,16 @@ class OrientationMLP(BaseEstimator):
             raise InputError("OrientationMLP needs at least one training frame; got none.")
         if self.max_frames is not None and len(flat) > self.max_frames:
             flat = flat[np.linspace(0, len(flat) - 1, self.max_frames).round().astype(int)]
-        X = _standardised(flat).astype(np.float32)
-        k, d = self.hidden, X.shape[1]
+        k, d = self.hidden, flat.shape[1]
         rng = check_random_state(self.random_state)
         theta = np.concatenate([rng.standard_normal(k * d) / np.sqrt(d), np.zeros(k),
                                 rng.standard_normal(k) / np.sqrt(k)])
+        if self.max_shift:
+            from tinyplaces.recognition.finetune import shifted_frames
+
+            shifts = np.random.default_rng(rng.randint(np.iinfo(np.int32).max))
+            flat = np.concatenate([flat, shifted_frames(flat, shifts, self.max_shift)])
+        X = _standardised(flat).astype(np.float32)
         # one BLAS thread: the products (n x 768 by 768 x 2k) are too small to share,
         # and with other work on the cores, threads that wait for each other made a fit
         # 7x slower (0.44 s against 3.2 s for 800 frames, 2 threads on a loaded 2-core
