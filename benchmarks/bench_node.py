@@ -2,7 +2,8 @@
 
 Starts a roscore of its own on a free port of 127.0.0.1, a ``tinyplaces node`` with a
 recognizer of the recommended settings (``PlaceRecognizer()``'s 768-512-128 with both
-layers' codes and the novelty model; trained for 2 epochs only: the latency does not
+layers' codes and the novelty model; trained for 2 epochs only, fine-tuned for one, as
+the default fine-tunes a model of 1,000 training frames or more: the latency does not
 depend on how long it was trained), and ``benchmarks/ros_drive.py``,
 which plays the frames of a simulated 640x480 run (JPEG, quality 82, as the camera's) at
 30 frames/s, as ``sensor_msgs/CompressedImage`` and then decoded as ``sensor_msgs/Image``
@@ -57,7 +58,8 @@ def world(folder, frames):
     train = simulate(Path(folder) / "train", labs=["saarbruecken"],
                      sequences=["seq1_cloudy2"], image_size=(160, 120))
     idx = load_cold(train)
-    model = PlaceRecognizer(n_iter=2, random_state=0).fit(idx, idx["category"])
+    model = PlaceRecognizer(n_iter=2, fine_tune=True, fine_tune_params={"max_epochs": 1},
+                            random_state=0).fit(idx, idx["category"])
     save(model, Path(folder) / "model.safetensors")
     return model, Path(folder) / "model.safetensors", bag
 

@@ -13,7 +13,8 @@ per variant: accuracy on the held-out 1,500, the epoch kept, seconds and the loa
 
 ``--final`` scores the choice once on ``eval/`` instead: the same variants with the
 alphabet and the heads fitted on all 9,000 photographs of ``train/`` (as
-``PlaceRecognizer(fine_tune=True).fit`` does; the softmax alone is ``PlaceRecognizer()``).
+``PlaceRecognizer(fine_tune=True).fit`` does, and ``PlaceRecognizer()`` since the sixth
+session; the softmax alone is ``PlaceRecognizer(fine_tune=False)``).
 """
 
 import argparse

@@ -260,9 +260,15 @@ def rff(P, kind="h1", n_features=1000, gamma=None, C=0.1, seed=0, **kw):
     return lambda key: (lambda X, Y: (phi(X) - phi(Y)) @ w)(*_pairs(P, key, kind))
 
 
+# What the rows named "OrientationMLP ..." were measured with: the network before the
+# sixth session (no shifted copies of its own, 300 iterations); a candidate overrides them.
+_BEFORE = {"max_shift": 0, "max_iter": 300}
+
+
 def library(P, seed=0, augment=(), **kw):
-    """The library's OrientationMLP (its defaults but ``kw``), as
-    PlaceRecognizer(random_state=seed) fits it; ``augment`` adds upright copies of the
+    """The library's OrientationMLP as it was before the sixth session (``_BEFORE``, its
+    defaults otherwise) but ``kw``; ``"OrientationMLP defaults"``: as
+    PlaceRecognizer(random_state=seed) fits it now. ``augment`` adds upright copies of the
     training frames: ``"mirror"`` their mirror images (left to right: still upright),
     ``"shift"`` copies of the frames (and mirrors) shifted by up to 2 pixels each way;
     ``"shifted"`` replaces each frame by such a copy (as many frames as before)."""
@@ -277,7 +283,7 @@ def library(P, seed=0, augment=(), **kw):
         T = np.concatenate([T, shifted_frames(T, np.random.default_rng(seed), 2)])
     if "shifted" in augment:   # each frame at a random offset instead (as many frames)
         T = shifted_frames(T, np.random.default_rng(seed), 2)
-    net = OrientationMLP(random_state=seed, **kw).fit(T)
+    net = OrientationMLP(random_state=seed, **{**_BEFORE, **kw}).fit(T)
     return lambda key: net.decision_function(P[f"T_{key}"])
 
 
@@ -286,13 +292,15 @@ def ensemble(P, seeds=(0, 1, 2), **kw):
     antisymmetric: each is)."""
     from tinyplaces.recognition.novelty import OrientationMLP
 
-    nets = [OrientationMLP(random_state=s, **kw).fit(P["T_fit"]) for s in seeds]
+    nets = [OrientationMLP(random_state=s, **{**_BEFORE, **kw}).fit(P["T_fit"])
+            for s in seeds]
     return lambda key: np.mean([n.decision_function(P[f"T_{key}"]) for n in nets], axis=0)
 
 
 CANDIDATES = {
     "none": (none_, {}),
     "OrientationMLP": (library, {}),
+    "OrientationMLP defaults": (library, {"max_shift": 2, "max_iter": 150}),
     "OrientationMLP seed 1": (library, {"seed": 1}),
     "OrientationMLP seed 2": (library, {"seed": 2}),
     "OrientationMLP ensemble of 3": (ensemble, {}),

@@ -336,6 +336,9 @@ def test_a_model_saved_before_both_layers_codes_and_the_last_two_statistics_load
                 del node["fitted"]["__dict__"]["novelty_neighbours_"]
                 del node["fitted"]["__dict__"]["fine_tuned_"]   # before fine_tune="auto"
                 done.add("bank")
+            elif kind.endswith(".OrientationMLP"):   # before its shifted copies
+                del node["params"]["__dict__"]["max_shift"]
+                done.add("orientation")
             elif kind.endswith(".NoveltyDetector"):
                 fitted = node["fitted"]["__dict__"]
                 for name in ("center_", "scale_high_", "scale_low_"):
@@ -352,7 +355,7 @@ def test_a_model_saved_before_both_layers_codes_and_the_last_two_statistics_load
                 older(value)
 
     older(tree)
-    assert done == {"output", "bank", "detector"}
+    assert done == {"output", "bank", "detector", "orientation"}
     meta["tree"] = json.dumps(tree, separators=(",", ":"))
     meta["sha256"] = _digest(meta["tree"], arrays)
     (tmp_path / "old.safetensors").write_bytes(st_save(arrays, metadata=meta))
@@ -360,6 +363,8 @@ def test_a_model_saved_before_both_layers_codes_and_the_last_two_statistics_load
     assert old.pipeline_.named_steps["dbn"].output == "top"
     assert not hasattr(old, "novelty_neighbours_") and len(old.novelty_.center_) == 8
     np.testing.assert_array_equal(old.predict_proba(X[:50]), rec.predict_proba(X[:50]))
+    np.testing.assert_array_equal(old.novelty_orientation_.decision_function(X[:50]),
+                                  rec.novelty_orientation_.decision_function(X[:50]))
     S = old._novelty_statistics(X[:50])                     # all columns; the bank's 0
     assert np.all(S[:, 8] == 0)
     np.testing.assert_allclose(old.novelty_score(X[:50]),

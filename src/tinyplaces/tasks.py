@@ -61,7 +61,8 @@ def train_model(data, model_path, *, labs=None, parts=None, sequences=None, cond
     recognizer's (back-propagation through the DBN and the softmax); ``augment``: the
     recognizer's (``"flip"``: mirror images join the training frames).
 
-    Returns a dict: model path, frames used, rooms, training accuracy, seconds.
+    Returns a dict: model path, frames used, whether fine-tuned, rooms, training
+    accuracy, seconds.
     """
     from tinyplaces.persistence import save
     from tinyplaces.recognition.recognizer import PlaceRecognizer, default_dbn_params
@@ -102,6 +103,7 @@ def train_model(data, model_path, *, labs=None, parts=None, sequences=None, cond
             labels, run_lengths(np.asarray(index["sequence_id"])))
     save(rec, model_path)
     return {"model": str(model_path), "n_frames": int(len(rows)),
+            "fine_tuned": bool(getattr(rec, "fine_tuned_", False)),
             "rooms": rec.classes_.tolist(), "train_accuracy": rec.score(tiny[rows],
                                                                          labels[rows]),
             "seconds": time.perf_counter() - t0}

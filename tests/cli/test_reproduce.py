@@ -120,7 +120,8 @@ def test_reproduce_on_a_small_simulated_world(small_quick):
     world = next((small_quick / "cache").glob("sim-world-quick-*"))
     stamp = (world / "world.json").stat().st_mtime_ns
     again = runner.invoke(app, ["reproduce", "--quick", "--out", str(out), "--backend",
-                                "numpy", "--no-baselines", "--no-recommended"])
+                                "numpy", "--no-baselines", "--no-recommended",
+                                "--no-openset"])   # the open set ran above
     assert again.exit_code == 0, again.output
     assert (world / "world.json").stat().st_mtime_ns == stamp
     res = json.loads((out / "results.json").read_text())

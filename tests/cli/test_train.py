@@ -82,8 +82,11 @@ def test_train_fine_tune(tmp_path, monkeypatch_session):
     result = runner.invoke(app, ["train", str(world), "-o", str(out), *FAST])
     assert result.exit_code == 0, result.output
     rec = load(out)
-    n = int(result.output.split(": ")[1].split(" frames")[0])
-    assert rec.fine_tune == "auto" and rec.fine_tuned_ == (n >= 1000)
+    # this world's 600 frames are under auto's 1,000 (the recognizer's own tests check
+    # both sides of the rule); the command says which it did
+    assert int(result.output.split(": ")[1].split(" frames")[0]) < 1000
+    assert rec.fine_tune == "auto" and not rec.fine_tuned_
+    assert "softmax alone" in result.output
     result = runner.invoke(app, ["train", str(world), "-o", str(out), "--no-fine-tune",
                                  *FAST])
     assert result.exit_code == 0, result.output

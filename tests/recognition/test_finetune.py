@@ -221,9 +221,18 @@ def test_fine_tune_auto_fine_tunes_from_1000_frames_where_it_applies():
     assert not auto.fine_tuned_ and not plain.fine_tuned_
     assert not hasattr(auto, "fine_tune_history_")
     np.testing.assert_array_equal(auto.predict_proba(X), plain.predict_proba(X))
+    # runs too short to hold any block out (20 % of blocks of 1 frame): the softmax
+    # alone, not fine_tune=True's error
+    short = np.full(len(y) // 2, 2)
+    auto.fit_head(X, y, lengths=short)
+    assert not auto.fine_tuned_
+    with pytest.raises(InputError, match="held out"):
+        PlaceRecognizer(fine_tune=True, **kw).fit(X, y, lengths=short)
     for other in ({"head": "svm"}, {"features": "pixels"}):
         rec = PlaceRecognizer(**kw, **other).fit(X, y)
         assert not rec.fine_tuned_
+        with pytest.raises(InputError, match="fine_tune=True"):   # a NumPy True too
+            PlaceRecognizer(fine_tune=np.True_, **kw, **other).fit(X, y)
 
 
 def test_shifted_frames_are_each_frame_moved_by_its_offset_border_repeated():

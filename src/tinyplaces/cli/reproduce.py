@@ -39,8 +39,9 @@ def reproduce(
                                            "cells.")] = True,
     recommended: Annotated[bool, typer.Option(
         "--recommended/--no-recommended",
-        help="Beside the paper's settings, the recommended settings and the same DBN "
-             "fine-tuned with the softmax (one more alphabet).")] = True,
+        help="Beside the paper's settings, the recommended settings (their DBN "
+             "fine-tuned with the softmax) and that alphabet's softmax alone (one more "
+             "alphabet).")] = True,
 ):
     """Run the paper's experiments; default data: the simulated world (built once, cached)."""
     from tinyplaces.experiments.reproduce import check_sources

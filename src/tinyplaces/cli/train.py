@@ -99,6 +99,9 @@ def train(
                        fine_tune="auto" if fine_tune is None else fine_tune,
                        augment=augment, random_state=seed,
                        topic=topic, labels=labels)
-    typer.echo(f"saved {info['model']}: {info['n_frames']} frames, rooms "
+    how = ("" if features != "dbn" or head != "softmax" else
+           ", DBN and softmax fine-tuned" if info["fine_tuned"] else
+           ", softmax alone (no fine-tuning)")
+    typer.echo(f"saved {info['model']}: {info['n_frames']} frames{how}, rooms "
                f"{', '.join(map(str, info['rooms']))}, training accuracy "
                f"{100 * info['train_accuracy']:.1f}% ({info['seconds']:.1f} s)")

@@ -448,11 +448,13 @@ def settings_rows(tiny, labels, cells, settings, *, sequence_ids=None, paper=Non
 
     One alphabet is learned with ``settings`` (as :func:`run_protocol` learns its own:
     once, without labels, on the training frames); per cell, on the cell's training run
-    only, the softmax on it gives the ``"recommended"`` row, and the DBN and the softmax
-    fine-tuned together by back-propagation (``PlaceRecognizer(fine_tune=True)``:
-    early stopping on time-contiguous blocks of that run held out from training) the
-    ``"fine_tuned"`` row; ``"pixels"`` is the same softmax on the pixels whitened as the
-    recommended alphabet whitens them. ``paper`` (the results of :func:`run_protocol`
+    only, the softmax on it gives the ``"recommended"`` row (the recommended alphabet's
+    softmax alone, ``fine_tune=False``), and the DBN and the softmax fine-tuned together
+    by back-propagation (``PlaceRecognizer(fine_tune=True)``: early stopping on
+    time-contiguous blocks of that run held out from training; what the default
+    ``PlaceRecognizer()`` does from 1,000 training frames) the ``"fine_tuned"`` row;
+    ``"pixels"`` is the same softmax on the pixels whitened as the recommended alphabet
+    whitens them. ``paper`` (the results of :func:`run_protocol`
     with the paper's settings) gives the ``"paper"`` row and its pixels
     (``"paper_pixels"``, whitened as the paper's run whitens them).
 

@@ -213,7 +213,7 @@ def _table1_lines(results, thr):
 _SETTINGS_ROWS = {
     "paper": "paper's settings (the rows above)",
     "recommended": "recommended alphabet, softmax alone",
-    "fine_tuned": "recommended, fine-tuned (PlaceRecognizer())",
+    "fine_tuned": "recommended (fine-tuned)",
     "pixels": "pixels, recommended whitening",
     "paper_pixels": "pixels, paper's whitening"}
 
@@ -236,11 +236,12 @@ def _settings_lines(results, thr):
              "0.5) and L1 weight decay 0.005, mirror images, and that DBN and the softmax "
              "then fine-tuned together by back-propagation on the cell's training run "
              f"only, {_fine_tune_frames(results)}, stopped early on time-contiguous blocks "
-             "of it held out from training (fine_tune='auto': from 1,000 training "
-             "frames); chosen on the development world and the photographs, not on this "
-             "data unless it is one of them. 'Softmax alone': the same alphabet without "
-             "the fine-tuning (fine_tune=False). Epochs and frames as the run's mode "
-             "says.", "",
+             "of it held out from training (what PlaceRecognizer() does from 1,000 "
+             "training frames; every cell is fine-tuned here, with the run mode's "
+             "fine-tuning settings); chosen on the development world and the "
+             "photographs, not on this data unless it is one of them. 'Softmax "
+             "alone': the same alphabet without the fine-tuning (fine_tune=False). "
+             "Epochs and frames as the run's mode says.", "",
              "| lab | trained on | " + " | ".join(_SETTINGS_ROWS[k] for k in rows)
              + " | fine-tuning: epoch kept, s |",
              "|---" * (len(rows) + 3) + "|"]

@@ -143,10 +143,10 @@ def reproduce(*, cold=None, folder=None, out="report", quick=False, random_state
         (:mod:`tinyplaces.experiments.openset`): one more alphabet per room.
     recommended : bool, default=True
         Beside the paper's settings (the protocol's rows), the recommended settings
-        (``recognizer.RECOMMENDED``, PlaceRecognizer's defaults) and the same DBN
-        fine-tuned with the softmax on each cell's training run
-        (:func:`~tinyplaces.experiments.protocol.settings_rows`): ``results
-        ["settings_rows"]`` and a table of the report.
+        (``recognizer.RECOMMENDED``, PlaceRecognizer's defaults: the alphabet, then its
+        DBN fine-tuned with the softmax on each cell's training run) and that
+        alphabet's softmax alone (:func:`~tinyplaces.experiments.protocol.settings_rows`):
+        ``results["settings_rows"]`` and a table of the report.
     baselines : bool, default=True
         Also run the baselines of :mod:`tinyplaces.experiments.baselines` (HOG, GIST,
         PCA + RBF SVM, scikit-learn's RBM, the CNN, ...) on the same tiny images and

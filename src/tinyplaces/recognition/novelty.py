@@ -336,8 +336,10 @@ class OrientationMLP(BaseEstimator):
     max_shift : int, default=ORIENTATION_SHIFT
         Each training frame (of the ``max_frames``) is joined by a copy shifted by a
         random offset ``(dy, dx)``, each uniform in ``[-max_shift, max_shift]``
-        (:func:`~tinyplaces.recognition.finetune.shifted_frames`); 0: the frames alone
-        (the network of models saved before, fitted for 300 iterations at most).
+        (:func:`~tinyplaces.recognition.finetune.shifted_frames`); 0: the frames alone.
+        Networks saved before this parameter existed were fitted without shifts (and
+        for 300 iterations at most); loaded, they report the defaults, and score as
+        they were fitted.
     random_state : int, RandomState instance or None, default=None
         The initial weights, then the shifts.
 

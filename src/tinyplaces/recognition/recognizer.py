@@ -154,8 +154,10 @@ _SVM_INTERCEPT_SCALING = 100.0
 _NOVELTY_HELD_OUT = 0.1
 _NOVELTY_MIN_FRAMES = 1000
 # The fewest frames from which fine_tune="auto" fine-tunes (the same rule: 20 % held out
-# of 1,000 frames is 200 to stop on).
+# of 1,000 frames is 200 to stop on), and the fewest held-out frames it stops on (as
+# many as the novelty cut's hold-out of 1,000 frames; short runs hold out fewer).
 _FINE_TUNE_MIN_FRAMES = 1000
+_FINE_TUNE_MIN_HELD = 100
 # Below it, the number of cross-fitting folds of the novelty model.
 _NOVELTY_FOLDS = 5
 
@@ -274,10 +276,11 @@ class PlaceRecognizer(ClassifierMixin, TransformerMixin, BaseEstimator):
         of each run in 20 blocks, every 5th photograph). The novelty model keeps the
         generative DBN (``novelty_dbn_``). True needs ``features="dbn"``,
         ``head="softmax"``. ``"auto"`` (the recommended settings): fine-tune where it
-        applies (``features="dbn"``, ``head="softmax"``) and the head learns from at
-        least 1,000 frames, as scikit-learn's ``early_stopping="auto"`` holds frames out
-        only where there are enough; with fewer, the softmax alone (the held-out blocks
-        would be a few dozen near-duplicate frames to stop on). Chosen on the
+        applies (``features="dbn"``, ``head="softmax"``), the head learns from at least
+        1,000 frames and the held-out blocks hold at least 100 of them out (runs of 40
+        frames or fewer hold none out), as scikit-learn's ``early_stopping="auto"`` holds
+        frames out only where there are enough; otherwise the softmax alone (a few dozen
+        near-duplicate frames are too few to stop on). Chosen on the
         development data (``RECOMMENDED``): on the photographs' development split
         +6.4 to +7.7 points over the softmax alone (three DBN seeds), on the
         development world level with it. ``fine_tuned_`` says which was done.
@@ -454,7 +457,8 @@ class PlaceRecognizer(ClassifierMixin, TransformerMixin, BaseEstimator):
         if self.features == "cnn" and self.head != "softmax":
             raise InputError(f"features='cnn' needs head='softmax' (the network ends in its "
                              f"own softmax); got head={self.head!r}.")
-        if self.fine_tune is True and (self.features != "dbn" or self.head != "softmax"):
+        if (not isinstance(self.fine_tune, str) and self.fine_tune
+                and (self.features != "dbn" or self.head != "softmax")):
             raise InputError(f"fine_tune=True back-propagates through the DBN into the "
                              f"softmax: it needs features='dbn' and head='softmax'; got "
                              f"features={self.features!r}, head={self.head!r}.")
@@ -648,7 +652,7 @@ class PlaceRecognizer(ClassifierMixin, TransformerMixin, BaseEstimator):
             raise InputError(f"y must hold one label per image: got {y.size} labels for "
                              f"{F.shape[0]} images.")
         Fm = self._mirror_features(tiny)       # (n, d) with augment="flip", else None
-        self.fine_tuned_ = self._fine_tunes(len(y))
+        self.fine_tuned_ = self._fine_tunes(y, _lengths_of(X, lengths))
         if self.fine_tuned_:
             head, self.temperature_ = self._fit_fine_tuned(tiny, F, y, _lengths_of(X, lengths),
                                                            Fm)
@@ -675,13 +679,18 @@ class PlaceRecognizer(ClassifierMixin, TransformerMixin, BaseEstimator):
             del self.hmm_
         return self
 
-    def _fine_tunes(self, n):
-        """Whether :meth:`fit_head` on ``n`` frames fine-tunes (``fine_tune``: True, or
-        ``"auto"`` where it applies and there are at least 1,000 frames)."""
-        if self.fine_tune != "auto":
+    def _fine_tunes(self, y, lengths):
+        """Whether :meth:`fit_head` on the labels ``y`` of runs of ``lengths`` fine-tunes:
+        ``fine_tune`` True, or ``"auto"`` where it applies, with at least 1,000 frames of
+        which the held-out blocks hold at least 100 out (runs of 40 frames or fewer
+        leave none: 20 % of a block of 2)."""
+        if not isinstance(self.fine_tune, str):
             return bool(self.fine_tune)
-        return (self.features == "dbn" and self.head == "softmax"
-                and n >= _FINE_TUNE_MIN_FRAMES)
+        if not (self.features == "dbn" and self.head == "softmax"
+                and len(y) >= _FINE_TUNE_MIN_FRAMES):
+            return False
+        held, kept = held_out_blocks(check_lengths(lengths, len(y)))
+        return int((held & np.isin(y, y[kept])).sum()) >= _FINE_TUNE_MIN_HELD
 
     def _fit_fine_tuned(self, tiny, F, y, lengths, Fm=None):
         """The head fitted on the frames kept by ``held_out_blocks``, then DBN and head
