@@ -253,6 +253,21 @@ def test_settings_rows_recommended_and_fine_tuned_see_no_test_label(protocol_run
     for name in ("recommended", "fine_tuned", "pixels"):
         assert 0.5 < rows["summary"][name]["no_threshold"] <= 1
     assert all(0 <= c["fine_tuned"]["best_epoch"] <= 4 for c in rows["cells"])
+    # Figure 2 and the locality are the alphabet's own (the generative DBN, as
+    # fit_features leaves it), not a cell's fine-tuned copy; each cell's is recorded
+    from tinyplaces import PlaceRecognizer
+    from tinyplaces.experiments.alphabet import locality_summary
+    from tinyplaces.experiments.protocol import _alphabet_rows
+
+    alphabet = PlaceRecognizer(**settings, C=0.1, threshold=0.55, random_state=0,
+                               fine_tune_params=kw["fine_tune_params"]).fit_features(
+        tiny[_alphabet_rows(cold_cells(idx), None)])
+    np.testing.assert_array_equal(
+        art["filters"], alphabet.pipeline_.named_steps["dbn"].layers_[0].components_)
+    assert rows["dbn"]["locality"] == locality_summary(art["filters"])
+    spreads = [c["fine_tuned"]["first_layer_median_spread"] for c in rows["cells"]]
+    assert rows["dbn"]["fine_tuned_median_spread"] == np.median(spreads)
+    assert any(s != rows["dbn"]["locality"]["median_spread"] for s in spreads)
     train = np.unique(np.concatenate([c["train"] for c in cold_cells(idx)]))
     test_only = np.setdiff1d(np.arange(len(labels)), train)
     labels[test_only] = np.random.default_rng(1).permutation(labels[test_only])

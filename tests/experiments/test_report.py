@@ -241,8 +241,14 @@ def test_settings_rows_are_a_table_with_the_comparisons_said():
     results["settings_rows"]["dbn"] = {"locality": {
         "median_spread": 2.0, "random_median_spread": 11.5, "ratio_to_random": 0.17}}
     text = "\n".join(R._settings_lines(results, 0.55))
-    assert "- The recommended alphabet's first-layer features: median spread 2.0 px " \
-           "against 11.5 px" in text and "target <= 0.5: localized" in text
+    assert "- The recommended alphabet's first-layer features (the generative DBN, before " \
+           "fine-tuning): median spread 2.0 px against 11.5 px" in text
+    assert "target <= 0.5: localized" in text
+    assert "first layers fine-tuned" not in text                  # none recorded
+    results["settings_rows"]["dbn"]["fine_tuned_median_spread"] = 2.3
+    text = "\n".join(R._settings_lines(results, 0.55))
+    assert "- Its first layers fine-tuned on each cell: median spread 2.3 px (the median " \
+           "over the cells; ratio 0.20 to random filters')." in text
     assert "![Figure 2 of the recommended settings](fig2_filters_recommended.png)" in text
     assert R._settings_lines({}, 0.55) == []
     # what fine-tuning trained on, as the run recorded it (none recorded: as they are)

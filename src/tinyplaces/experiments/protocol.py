@@ -477,7 +477,8 @@ def settings_rows(tiny, labels, cells, settings, *, sequence_ids=None, paper=Non
         JSON-able: ``cells``: per cell ``lab``, ``train_condition`` and for each row its
         ``no_threshold``, ``threshold``, ``acceptance`` (pooled over the test frames),
         ``per_test_condition_mean`` (the mean over the test illuminations of
-        ``no_threshold``) and, for the fine-tuned row, ``train_s`` and ``best_epoch``;
+        ``no_threshold``) and, for the fine-tuned row, ``train_s``, ``best_epoch`` and
+        ``first_layer_median_spread`` (of the cell's fine-tuned first layer);
         ``summary``: the mean of each over the cells (as :func:`summarize` takes it);
         ``timings``: ``recommended_dbn_fit_s`` (the alphabet), ``recommended_cells_s``,
         ``fine_tune_cells_s``; ``settings``: what was run.
@@ -497,6 +498,9 @@ def settings_rows(tiny, labels, cells, settings, *, sequence_ids=None, paper=Non
                           random_state=random_state).fit_features(tiny[train_rows])
     timings = {"recommended_dbn_fit_s": time.perf_counter() - t0,
                "recommended_cells_s": 0.0, "fine_tune_cells_s": 0.0}
+    # the alphabet's own features, before any cell fine-tunes a copy of its DBN (until
+    # the sixth session they were read after the loop: the last cell's fine-tuned DBN)
+    filters = _first_layer(rec)
     W = rec.pipeline_[:2].transform(tiny)                          # (n, 768) whitened
     W = StandardScaler().fit(W[train_rows]).transform(W)
     out, probas = [], []
@@ -521,6 +525,8 @@ def settings_rows(tiny, labels, cells, settings, *, sequence_ids=None, paper=Non
             entry[name]["train_s"] = dt
             if tune:
                 entry[name]["best_epoch"] = rec.fine_tune_history_["best_epoch"]
+                entry[name]["first_layer_median_spread"] = locality_summary(
+                    _first_layer(rec))["median_spread"]
         pix = make_head("softmax", C=C, max_iter=max_iter).fit(W[tr], labels[tr])
         probas[-1]["pixels"] = pix.predict_proba(W[te])
         entry["pixels"] = _row_rates(labels[te], probas[-1]["pixels"], pix.classes_, conds,
@@ -546,8 +552,10 @@ def settings_rows(tiny, labels, cells, settings, *, sequence_ids=None, paper=Non
                           "fine_tune_params": {**DEFAULT_FINE_TUNE,
                                                **(fine_tune_params or {})}},
              "dbn": {"n_training_frames": int(len(train_rows)),
-                     "locality": locality_summary(_first_layer(rec))}},
-            {"proba": probas, "filters": _first_layer(rec)})
+                     "locality": locality_summary(filters),
+                     "fine_tuned_median_spread": float(np.median(
+                         [c["fine_tuned"]["first_layer_median_spread"] for c in out]))}},
+            {"proba": probas, "filters": filters})
 
 
 def _row_rates(y, proba, classes, conds, threshold):

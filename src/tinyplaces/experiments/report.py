@@ -263,8 +263,15 @@ def _settings_lines(results, thr):
               "s over all cells (training and prediction).", ""]
     loc = r.get("dbn", {}).get("locality")
     if loc:
-        lines += [*_locality_lines(loc, "The recommended alphabet's first-layer features"),
-                  "![Figure 2 of the recommended settings](fig2_filters_recommended.png)", ""]
+        lines += [*_locality_lines(loc, "The recommended alphabet's first-layer features "
+                                        "(the generative DBN, before fine-tuning)")]
+        tuned = r["dbn"].get("fine_tuned_median_spread")
+        if tuned is not None:
+            lines.append(f"- Its first layers fine-tuned on each cell: median spread "
+                         f"{tuned:.1f} px (the median over the cells; ratio "
+                         f"{tuned / loc['random_median_spread']:.2f} to random filters').")
+        lines += ["![Figure 2 of the recommended settings](fig2_filters_recommended.png)",
+                  ""]
     rec, ft = sm["recommended"]["no_threshold"], sm["fine_tuned"]["no_threshold"]
     lines.append(f"- Recommended (fine-tuned) vs the paper's settings: "
                  f"{_signed(_minus(ft, sm, 'paper'))} points — the recommended row "
