@@ -103,7 +103,7 @@ def train_model(data, model_path, *, labs=None, parts=None, sequences=None, cond
             labels, run_lengths(np.asarray(index["sequence_id"])))
     save(rec, model_path)
     return {"model": str(model_path), "n_frames": int(len(rows)),
-            "fine_tuned": bool(getattr(rec, "fine_tuned_", False)),
+            "fine_tuned": bool(rec.fine_tuned_),
             "rooms": rec.classes_.tolist(), "train_accuracy": rec.score(tiny[rows],
                                                                          labels[rows]),
             "seconds": time.perf_counter() - t0}

@@ -228,6 +228,14 @@ def test_fine_tune_auto_fine_tunes_from_1000_frames_where_it_applies():
     assert not auto.fine_tuned_
     with pytest.raises(InputError, match="held out"):
         PlaceRecognizer(fine_tune=True, **kw).fit(X, y, lengths=short)
+    # the fewest held-out frames auto stops on is 100: runs of 44 frames hold 88 out,
+    # runs of 45 hold 110 (fine_tune=True stops on either)
+    from tinyplaces.recognition.calibration import held_out_blocks
+
+    for run, tunes in ((44, False), (45, True)):
+        lengths = [run] * (len(y) // run) + [len(y) % run]
+        assert (held_out_blocks(lengths)[0].sum() >= 100) == tunes
+        assert auto.fit_head(X, y, lengths=lengths).fine_tuned_ == tunes
     for other in ({"head": "svm"}, {"features": "pixels"}):
         rec = PlaceRecognizer(**kw, **other).fit(X, y)
         assert not rec.fine_tuned_

@@ -652,10 +652,10 @@ class PlaceRecognizer(ClassifierMixin, TransformerMixin, BaseEstimator):
             raise InputError(f"y must hold one label per image: got {y.size} labels for "
                              f"{F.shape[0]} images.")
         Fm = self._mirror_features(tiny)       # (n, d) with augment="flip", else None
-        self.fine_tuned_ = self._fine_tunes(y, _lengths_of(X, lengths))
+        held = self._fine_tune_held_out(y, _lengths_of(X, lengths))
+        self.fine_tuned_ = held is not None
         if self.fine_tuned_:
-            head, self.temperature_ = self._fit_fine_tuned(tiny, F, y, _lengths_of(X, lengths),
-                                                           Fm)
+            head, self.temperature_ = self._fit_fine_tuned(tiny, F, y, held, Fm)
         elif self.features == "cnn":  # held-out tails for early stopping need the runs
             head, self.temperature_ = self._make_head().fit(
                 F, y, lengths=_lengths_of(X, lengths)), 1.0
@@ -679,21 +679,31 @@ class PlaceRecognizer(ClassifierMixin, TransformerMixin, BaseEstimator):
             del self.hmm_
         return self
 
-    def _fine_tunes(self, y, lengths):
-        """Whether :meth:`fit_head` on the labels ``y`` of runs of ``lengths`` fine-tunes:
-        ``fine_tune`` True, or ``"auto"`` where it applies, with at least 1,000 frames of
-        which the held-out blocks hold at least 100 out (runs of 40 frames or fewer
-        leave none: 20 % of a block of 2)."""
-        if not isinstance(self.fine_tune, str):
-            return bool(self.fine_tune)
-        if not (self.features == "dbn" and self.head == "softmax"
-                and len(y) >= _FINE_TUNE_MIN_FRAMES):
-            return False
+    def _fine_tune_held_out(self, y, lengths):
+        """The frames fine-tuning stops on (boolean (n,); it trains on the others), where
+        :meth:`fit_head` on the labels ``y`` of runs of ``lengths`` fine-tunes, else
+        None: ``fine_tune`` True (an error where none can be held out), or ``"auto"``
+        where it applies, with at least 1,000 frames of which the held-out blocks hold at
+        least 100 out (runs of 40 frames or fewer hold none out: 20 % of a block of 2).
+        Rooms only in held-out blocks stay in training."""
+        if isinstance(self.fine_tune, str):
+            if not (self.features == "dbn" and self.head == "softmax"
+                    and len(y) >= _FINE_TUNE_MIN_FRAMES):
+                return None
+        elif not self.fine_tune:
+            return None
         held, kept = held_out_blocks(check_lengths(lengths, len(y)))
-        return int((held & np.isin(y, y[kept])).sum()) >= _FINE_TUNE_MIN_HELD
+        held &= np.isin(y, y[kept])
+        if isinstance(self.fine_tune, str):
+            return held if held.sum() >= _FINE_TUNE_MIN_HELD else None
+        if not held.any():
+            raise InputError(f"fine_tune=True needs frames held out of training to stop "
+                             f"on; none could be held out of {len(y)} frames.")
+        return held
 
-    def _fit_fine_tuned(self, tiny, F, y, lengths, Fm=None):
-        """The head fitted on the frames kept by ``held_out_blocks``, then DBN and head
+    def _fit_fine_tuned(self, tiny, F, y, held, Fm=None):
+        """The head fitted on the frames not ``held`` out (:meth:`_fine_tune_held_out`),
+        then DBN and head
         fine-tuned together on them (:func:`~tinyplaces.recognition.finetune.fine_tune`),
         stopping on the held-out blocks; the generative DBN becomes ``novelty_dbn_``.
         With ``calibration="temperature"`` the temperature is fitted on the same held-out
@@ -703,11 +713,6 @@ class PlaceRecognizer(ClassifierMixin, TransformerMixin, BaseEstimator):
         from tinyplaces.recognition.calibration import TemperatureScaling, head_logits
         from tinyplaces.recognition.finetune import fine_tune
 
-        held, kept = held_out_blocks(check_lengths(lengths, len(y)))
-        held &= np.isin(y, y[kept])   # rooms only in held-out frames stay in training
-        if not held.any():
-            raise InputError(f"fine_tune=True needs frames held out of training to stop "
-                             f"on; none could be held out of {len(y)} frames.")
         T, V, Fa, ya, helda = tiny, self._whiten(tiny), F, y, held   # T, V: (n, 768)
         if Fm is not None:
             from tinyplaces.preprocessing import mirror_images
