@@ -14,6 +14,11 @@ frames, the novelty model):
 - the same with novelty on: ``rec.predict(paths, novelty=True)``,
   ``rec.predict([path], novelty=True)``, and the robot loop of the README (decode once,
   probabilities, novelty, filter update, decision);
+- what bounds one frame: its decode alone (``rec.tiny_images([path])``, libjpeg-turbo's
+  reduced-scale decode), and one frame with novelty on when the products may use every
+  BLAS thread (``tinyplaces._threads.FEW_FRAMES = 0``; by default the products of a few
+  frames run on one thread, see ``tinyplaces/_threads.py``), in alternate rounds with
+  the default so that both see the same machine;
 
 side by side with the peer a user would write without tinyplaces: PIL full decode,
 ``convert("L").resize((32, 24), BILINEAR)``, then the same whitening, DBN and softmax;
@@ -112,8 +117,10 @@ def main():
     ap.add_argument("--noise", action="store_true", help="noisy random scenes, not sim")
     args = ap.parse_args()
 
-    from tinyplaces import PlaceRecognizer
+    from tinyplaces import PlaceRecognizer, _threads
     from tinyplaces.recognition import decide
+
+    saved_few = _threads.FEW_FRAMES
 
     rng = np.random.default_rng(0)
     with tempfile.TemporaryDirectory() as tmp:
@@ -159,11 +166,18 @@ def main():
         t0 = time.perf_counter()
         novel_decisions = rec.predict(paths, novelty=True)
         novelty_batch_s = time.perf_counter() - t0
-        one_nov, loop_nov = [], []
+        one_nov, loop_nov, all_threads, decode = [], [], [], []
+        for rnd in range(4):   # alternate rounds: one BLAS thread (default) / every thread
+            _threads.FEW_FRAMES = saved_few if rnd % 2 == 0 else 0
+            for p in paths:
+                t0 = time.perf_counter()
+                rec.predict([p], novelty=True)
+                (one_nov if rnd % 2 == 0 else all_threads).append(time.perf_counter() - t0)
+        _threads.FEW_FRAMES = saved_few
         for p in paths:
             t0 = time.perf_counter()
-            rec.predict([p], novelty=True)
-            one_nov.append(time.perf_counter() - t0)
+            rec.tiny_images([p])
+            decode.append(time.perf_counter() - t0)
         rec.hmm_.reset()
         for p in paths:
             t0 = time.perf_counter()
@@ -186,9 +200,12 @@ def main():
         "tinyplaces": {"batch_frames_per_s": n / batch_s,
                        "one_at_a_time": percentiles(one),
                        "one_at_a_time_with_hmm_update": percentiles(one_hmm),
+                       "decode_only": percentiles(decode),
                        "novelty": {"batch_frames_per_s": n / novelty_batch_s,
                                    "one_at_a_time": percentiles(one_nov),
                                    "online_loop_with_hmm": percentiles(loop_nov),
+                                   "one_at_a_time_every_blas_thread":
+                                       percentiles(all_threads),
                                    "novel_fraction": float(np.mean(
                                        novel_decisions == rec.novelty_label))}},
         "peer_pil_resize": {"batch_frames_per_s": n / peer_batch_s,
@@ -216,6 +233,14 @@ def main():
           f"{nv['one_at_a_time']['median_ms']:.3f} ms, p99 {nv['one_at_a_time']['p99_ms']:.3f}"
           f" ms; online loop with the filter p99 {nv['online_loop_with_hmm']['p99_ms']:.3f} ms"
           f" ({100 * nv['novel_fraction']:.1f}% of these frames novel)")
+    ev, dc = nv["one_at_a_time_every_blas_thread"], t["decode_only"]
+    print(f"  the same, every BLAS thread: median {ev['median_ms']:.3f} ms, p99 "
+          f"{ev['p99_ms']:.3f} ms; the decode alone: median {dc['median_ms']:.3f} ms, p99 "
+          f"{dc['p99_ms']:.3f} ms")
+    print(f"  target one frame p99 < 2 ms with novelty on: {nv['one_at_a_time']['p99_ms']:.2f}"
+          f" ms ({'met' if nv['one_at_a_time']['p99_ms'] < 2 else 'NOT met'}); batch >= "
+          f"1,000 frames/s: {nv['batch_frames_per_s']:.0f} "
+          f"({'met' if nv['batch_frames_per_s'] >= 1000 else 'NOT met'})")
     if onnx is not None:
         o = onnx
         print(f"model alone, one tiny image: tinyplaces median {o['tinyplaces']['median_ms']:.3f}"

@@ -318,6 +318,18 @@ CANDIDATES = {
     "OrientationMLP + shifts 150 it": (library, {"augment": ("shift",), "max_iter": 150}),
     "OrientationMLP + mirrors 64 hidden": (library, {"augment": ("mirror",),
                                                       "hidden": 64}),
+    # seventh session: the development world of seed 3 (92.3 % with the defaults)
+    "defaults alpha 1e-3": (library, {"max_shift": 2, "max_iter": 150, "alpha": 1e-3}),
+    "defaults alpha 1e-2": (library, {"max_shift": 2, "max_iter": 150, "alpha": 1e-2}),
+    "defaults 16 hidden": (library, {"max_shift": 2, "max_iter": 150, "hidden": 16}),
+    "defaults 64 hidden": (library, {"max_shift": 2, "max_iter": 150, "hidden": 64}),
+    "defaults 64 hidden 100 it": (library, {"max_shift": 2, "max_iter": 100, "hidden": 64}),
+    "defaults 64 hidden 75 it": (library, {"max_shift": 2, "max_iter": 75, "hidden": 64}),
+    "defaults 50 it": (library, {"max_shift": 2, "max_iter": 50}),
+    "defaults 300 it": (library, {"max_shift": 2, "max_iter": 300}),
+    "defaults shift 1": (library, {"max_shift": 1, "max_iter": 150}),
+    "defaults shift 4": (library, {"max_shift": 4, "max_iter": 150}),
+    "defaults ensemble of 3": (ensemble, {"max_shift": 2, "max_iter": 150}),
     "present": (present, {}),
     "linear h1 C=0.1": (linear, {}),
     "siamese h1 16": (siamese, {"hidden": 16}),
@@ -380,6 +392,9 @@ def measure(P, name):
            "pair_accuracy": {k: float((cols[k] < 0).mean()) for k in ("held", "test")},
            # the training loss on the frames held out of it (chooses the settings)
            "held_logloss": float(np.logaddexp(0, cols["held"]).mean()),
+           # the upright frames' upper tail, which sets the statistic's scale: on the
+           # held-out frames (new to the network) and on the test frames
+           "upright_q99": {k: float(np.quantile(cols[k], 0.99)) for k in ("held", "test")},
            "false_novel": {"all": float(novel_test.mean())}}
     for c in sorted(set(P["cond_test"].tolist())):
         row["false_novel"][c] = float(novel_test[P["cond_test"] == c].mean())

@@ -143,17 +143,20 @@ _CLIPPED = 1 - 0.5 / 255
 _MIN_SCALE = {"clipped": 0.05}
 
 # Hidden units and L2 penalty of the orientation network (OrientationMLP); chosen on the
-# development world (see DEVELOPERS.md).
-ORIENTATION_HIDDEN = 32
+# development worlds (see DEVELOPERS.md): 32 units in the third session (seed 1), 64 in
+# the seventh (seeds 1 / 2 / 3, with the shifted copies and at the iterations below).
+ORIENTATION_HIDDEN = 64
 ORIENTATION_ALPHA = 1e-4
 # Its training frames joined by copies shifted by up to this many pixels each way, and its
-# L-BFGS iterations at most; chosen on the development worlds of seeds 1 and 2 (sixth
-# session, benchmarks/study_orientation.py, DEVELOPERS.md): upside-down frames answered
-# novel or unknown 99.1 / 97.8 % without the copies (300 iterations), 99.4 / 99.0 % with
-# them (300), 99.5 / 99.1 % (150: half the fit's time); the false-novel rate within 0.1
-# point.
+# L-BFGS iterations at most; chosen on the development worlds (benchmarks/
+# study_orientation.py, DEVELOPERS.md). Sixth session, 32 units, seeds 1 and 2:
+# upside-down frames answered novel or unknown 99.1 / 97.8 % without the copies (300
+# iterations), 99.4 / 99.0 % with them (300), 99.5 / 99.1 % (150: half the fit's time).
+# Seventh session, seeds 1 / 2 / 3: 32 units at 150 iterations 98.9 / 98.4 / 92.3 %, 64 at
+# 150 99.2 / 98.9 / 95.3 % (twice the fit), 64 at 75 99.2 / 98.9 / 94.3 % (the fit of 32
+# at 150, taken); the false-novel rate within 0.3 point.
 ORIENTATION_SHIFT = 2
-ORIENTATION_MAX_ITER = 150
+ORIENTATION_MAX_ITER = 75
 
 # Codes in the neighbour statistic's bank (CodeNeighbours): at most this many of the
 # alphabet's frames, evenly spaced; chosen on the development world (see DEVELOPERS.md).

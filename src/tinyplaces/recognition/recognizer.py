@@ -40,6 +40,7 @@ from sklearn.pipeline import Pipeline
 from sklearn.preprocessing import StandardScaler
 from sklearn.utils.validation import column_or_1d
 
+from tinyplaces._threads import few_frames
 from tinyplaces._validation import (
     Interval,
     StrOptions,
@@ -756,7 +757,9 @@ class PlaceRecognizer(ClassifierMixin, TransformerMixin, BaseEstimator):
         recommended settings: both layers) or whitened pixels (n, 768),
         standardised; with ``features="cnn"`` the tiny images themselves (n, 768)."""
         check_fitted(self, "pipeline_")
-        return self._features(self._tiny(X))
+        T = self._tiny(X)
+        with few_frames(len(T)):
+            return self._features(T)
 
     def _features(self, tiny):
         """:meth:`transform` of tiny images (n, 768)."""
@@ -810,7 +813,9 @@ class PlaceRecognizer(ClassifierMixin, TransformerMixin, BaseEstimator):
             raise AttributeError("PlaceRecognizer with head='svm' has no predict_proba: a "
                                  "linear SVM gives margins, not probabilities (use "
                                  "head='softmax' for thresholds and the temporal filter).")
-        return self._proba(self._tiny(X))[0]
+        T = self._tiny(X)
+        with few_frames(len(T)):
+            return self._proba(T)[0]
 
     def tiny_images(self, X):
         """The tiny images of ``X`` (n, 768) float32, as the recognizer makes them: decode
@@ -891,7 +896,9 @@ class PlaceRecognizer(ClassifierMixin, TransformerMixin, BaseEstimator):
         ndarray of shape (n,)
         """
         check_fitted(self, "novelty_")
-        return self.novelty_.score_samples(self._novelty_statistics(self._tiny(X)))
+        T = self._tiny(X)
+        with few_frames(len(T)):
+            return self.novelty_.score_samples(self._novelty_statistics(T))
 
     def is_novel(self, X):
         """True for the frames whose :meth:`novelty_score` exceeds ``novelty_threshold_``;
@@ -971,7 +978,9 @@ class PlaceRecognizer(ClassifierMixin, TransformerMixin, BaseEstimator):
         if not novelty:
             if self.head != "softmax":
                 self.predict_proba(X)                      # raises, saying why
-            return self._proba(self._tiny(X))[0], None
+            T = self._tiny(X)
+            with few_frames(len(T)):
+                return self._proba(T)[0], None
         P, score = self._proba_and_scores(X)
         return P, score > self.novelty_threshold_
 
@@ -982,6 +991,11 @@ class PlaceRecognizer(ClassifierMixin, TransformerMixin, BaseEstimator):
             self.predict_proba(X)                          # raises, saying why
         T = self._tiny(X)
         check_fitted(self, "novelty_")
+        with few_frames(len(T)):
+            return self._proba_and_scores_of(T)
+
+    def _proba_and_scores_of(self, T):
+        """:meth:`_proba_and_scores` of tiny images ``T`` (n, 768)."""
         if self._novelty_shares_dbn():
             # the classifier's whitening and DBN are the novelty model's: the frames are
             # whitened and coded once for both
