@@ -1,4 +1,8 @@
-"""few_frames: one BLAS thread for the products of a few frames, restored after."""
+"""few_frames: one BLAS thread for the products of a few frames, restored after, whatever
+the threads that call it."""
+
+import os
+import threading
 
 import numpy as np
 import pytest
@@ -13,38 +17,129 @@ def blas_threads():
 
 
 @pytest.fixture
-def two_threads():
-    if not blas_threads():
-        pytest.skip("no BLAS library that threadpoolctl can see")
-    with threadpool_limits(2, user_api="blas"):
-        yield
-
-
-def test_few_frames_run_on_one_thread_and_the_setting_comes_back(two_threads):
+def several_threads():
+    """The BLAS libraries' setting before the test, which must use more than one thread
+    (set here it would make this thread threadpoolctl's controlling one and hide what
+    the tests look for)."""
+    np.ones((4, 4)) @ np.ones((4, 4))            # NumPy's BLAS loaded
     before = blas_threads()
-    assert max(before) == 2
+    if not before or max(before) < 2:
+        pytest.skip("needs a BLAS library that runs on more than one thread")
+    yield before
+    assert blas_threads() == before              # every test leaves the setting as found
+
+
+def in_thread(fn):
+    """Run ``fn`` in a new thread; its result."""
+    out = {}
+    t = threading.Thread(target=lambda: out.setdefault("r", fn()))
+    t.start()
+    t.join(30)
+    return out["r"]
+
+
+def test_few_frames_run_on_one_thread_and_the_setting_comes_back(several_threads):
+    one = [1] * len(several_threads)
     with few_frames(1):
-        assert blas_threads() == [1] * len(before)
-    assert blas_threads() == before
+        assert blas_threads() == one
+    assert blas_threads() == several_threads
     with few_frames(FEW_FRAMES + 1):                    # a batch keeps its threads
-        assert blas_threads() == before
+        assert blas_threads() == several_threads
     with pytest.raises(RuntimeError), few_frames(FEW_FRAMES):
         raise RuntimeError("restored on errors too")
-    assert blas_threads() == before
+    assert blas_threads() == several_threads
 
 
-def test_nested_uses_restore_only_when_the_outermost_leaves(two_threads):
-    before = blas_threads()
+def test_nested_uses_restore_only_when_the_outermost_leaves(several_threads):
+    one = [1] * len(several_threads)
     with few_frames(1):
         with few_frames(2):
             pass
-        assert blas_threads() == [1] * len(before)   # the inner exit kept one thread
-        with few_frames(FEW_FRAMES + 1):             # nor does a batch inside give it back
-            assert blas_threads() == [1] * len(before)
-    assert blas_threads() == before
+        assert blas_threads() == one                    # the inner exit kept one thread
+        with few_frames(FEW_FRAMES + 1):                # nor does a batch inside give it back
+            assert blas_threads() == one
+    assert blas_threads() == several_threads
 
 
-def test_one_frame_prediction_runs_its_products_on_one_thread(two_threads):
+def test_every_thread_gets_one_thread_in_turn(several_threads):
+    one = [1] * len(several_threads)
+
+    def use():
+        with few_frames(1):
+            return blas_threads()
+
+    assert use() == one                                 # this thread first
+    assert in_thread(use) == one                        # then another (a ROS callback)
+    assert use() == one                                 # and this one again
+    assert blas_threads() == several_threads
+    in_thread(use)
+    with threadpool_limits(1):                          # a limit of this thread's own
+        assert blas_threads() == one
+    assert blas_threads() == several_threads
+
+
+def test_overlapping_callers_never_leave_one_thread_behind(several_threads):
+    a_in, b_in, a_out = threading.Event(), threading.Event(), threading.Event()
+    seen = {}
+
+    def a():
+        with few_frames(1):
+            seen["a inside"] = blas_threads()
+            a_in.set()
+            b_in.wait(30)
+        a_out.set()
+
+    def b():
+        a_in.wait(30)
+        with few_frames(1):
+            seen["b while a inside"] = blas_threads()
+            b_in.set()
+            a_out.wait(30)
+            seen["b after a left"] = blas_threads()
+
+    threads = [threading.Thread(target=f) for f in (a, b)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(30)
+    one = [1] * len(several_threads)
+    assert seen == {"a inside": one, "b while a inside": one,
+                    "b after a left": several_threads}
+    assert blas_threads() == several_threads
+
+
+@pytest.mark.skipif(not hasattr(os, "fork"), reason="needs os.fork")
+def test_a_child_forked_while_a_caller_is_inside_has_its_threads_back(several_threads):
+    inside, release = threading.Event(), threading.Event()
+
+    def hold():
+        with few_frames(1):
+            inside.set()
+            release.wait(30)
+
+    t = threading.Thread(target=hold)
+    t.start()
+    inside.wait(30)
+    read, write = os.pipe()
+    pid = os.fork()
+    if pid == 0:                                        # the child: report and leave
+        try:
+            with few_frames(1):                         # free to own the setting here
+                inner = blas_threads()
+            os.write(write, repr((blas_threads(), inner)).encode())
+        finally:
+            os._exit(0)
+    os.close(write)
+    with os.fdopen(read) as f:
+        child, child_inner = eval(f.read())             # noqa: S307 (our own child's repr)
+    os.waitpid(pid, 0)
+    release.set()
+    t.join(30)
+    assert child == several_threads
+    assert child_inner == [1] * len(several_threads)
+
+
+def test_one_frame_prediction_runs_its_products_on_one_thread(several_threads):
     rng = np.random.default_rng(0)
     X = rng.random((24, 768), dtype=np.float32)
     y = np.repeat(["A", "B"], 12)
@@ -62,5 +157,4 @@ def test_one_frame_prediction_runs_its_products_on_one_thread(two_threads):
     rec.predict_proba(X[:1])
     rec.predict(X[:FEW_FRAMES + 1], novelty=True)
     assert [t for n, t in seen if n <= FEW_FRAMES] == [1, 1, 1]   # frame, rotated, proba
-    assert {t for n, t in seen if n > FEW_FRAMES} == {2}
-    assert max(blas_threads()) == 2
+    assert {t for n, t in seen if n > FEW_FRAMES} == {max(several_threads)}

@@ -6,21 +6,27 @@ OpenBLAS splits over every core above a size these pass. Split, each product wai
 a second thread; where the other core is busy (another ROS node, a second process) that
 wait is a time slice of the scheduler, not microseconds: measured on this 2-core
 machine with a second process running, ``predict([jpeg], novelty=True)`` took a median
-6.8-14.4 ms with OpenBLAS's two threads against 1.9-2.3 ms with one (DEVELOPERS.md).
+6.8-14.4 ms with OpenBLAS's two threads against 1.6-2.3 ms with one (DEVELOPERS.md).
 For ``n <= FEW_FRAMES`` frames, :func:`few_frames` runs the products on one BLAS
 thread and restores the library's setting afterwards; larger batches keep every thread.
 
-Nested uses in one thread set the threads once, on entering the outermost, and restore
-them on leaving it. OpenBLAS's threads are one pool for the whole process; threadpoolctl
-lets one Python thread at a time change them, so a second thread calling this while the
-first is inside runs with the first one's setting (one thread), and each setting is
-restored by the thread that made it.
+OpenBLAS's threads are one pool for the whole process, so the setting is the process's:
+one caller at a time owns it. The first to enter (in any thread) sets one thread and
+restores the setting when it leaves, through threadpoolctl's context manager (which,
+from threadpoolctl 3.8, also gives back its "controlling thread" to the others). Whoever
+enters while it is inside (a nested call, another thread) changes nothing: it runs with
+one thread while the owner is inside and with the restored setting after, so no
+interleaving of callers leaves the library at one thread. A process forked while a
+caller is inside restores the setting in the child, where that caller does not exist.
+The BLAS libraries are those loaded at the first call (NumPy's, which these products
+use, is loaded by then; one loaded later, e.g. by torch, is not limited).
 
 >>> with few_frames(1):
 ...     pass
 """
 
 import contextlib
+import os
 import threading
 
 __all__ = ["FEW_FRAMES", "few_frames"]
@@ -30,32 +36,55 @@ __all__ = ["FEW_FRAMES", "few_frames"]
 # whitening); chosen small so that batches keep the threads they gain from.
 FEW_FRAMES = 8
 
-_local = threading.local()      # depth: this thread's nesting of few_frames
-_shared = {"controller": None}
+_lock = threading.Lock()
+# the controller (found once: scanning the libraries costs about 0.3 ms, setting their
+# threads about 8 us), the owner's thread id and the threads it found, or None
+_state = {"controller": None, "owner": None, "before": None}
 
 
 def _controller():
-    """The BLAS libraries loaded now (threadpoolctl), found once: scanning them costs
-    about 0.3 ms, setting their threads about 8 us. NumPy's, the one these products
-    use, is loaded whenever a frame is an array."""
-    if _shared["controller"] is None:
+    if _state["controller"] is None:
         from threadpoolctl import ThreadpoolController
 
-        _shared["controller"] = ThreadpoolController().select(user_api="blas")
-    return _shared["controller"]
+        _state["controller"] = ThreadpoolController().select(user_api="blas")
+    return _state["controller"]
 
 
 @contextlib.contextmanager
 def few_frames(n):
-    """Within it, one BLAS thread if ``n <= FEW_FRAMES``; otherwise nothing changes."""
-    depth = getattr(_local, "depth", 0)
-    if n > FEW_FRAMES or depth:
+    """Within it, one BLAS thread if ``n <= FEW_FRAMES`` (and no other caller owns the
+    setting: see the module docstring); otherwise nothing changes."""
+    if n > FEW_FRAMES:
         yield
         return
-    limiter = _controller().limit(limits=1)
-    _local.depth = 1
-    try:
+    with _lock:
+        own = _state["owner"] is None
+        if own:
+            controller = _controller()
+            _state["owner"] = threading.get_ident()
+            _state["before"] = [lib.num_threads for lib in controller.lib_controllers]
+    if not own:
         yield
+        return
+    try:
+        with controller.limit(limits=1):
+            yield
     finally:
-        _local.depth = 0
-        limiter.restore_original_limits()
+        with _lock:
+            _state["owner"] = _state["before"] = None
+
+
+def _after_fork_in_child():
+    """A child forked while a caller was inside: that caller is not in the child, so
+    the child restores the threads it found and frees the ownership."""
+    before = _state["before"]
+    if _state["owner"] is not None and before is not None:
+        for lib, n in zip(_state["controller"].lib_controllers, before, strict=False):
+            lib.set_num_threads(n)
+    _state["owner"] = _state["before"] = None
+    global _lock
+    _lock = threading.Lock()   # a lock held by a thread of the parent stays held here
+
+
+if hasattr(os, "register_at_fork"):
+    os.register_at_fork(after_in_child=_after_fork_in_child)
