@@ -72,9 +72,24 @@ def test_every_thread_gets_one_thread_in_turn(several_threads):
     assert in_thread(use) == one                        # then another (a ROS callback)
     assert use() == one                                 # and this one again
     assert blas_threads() == several_threads
-    in_thread(use)
-    with threadpool_limits(1):                          # a limit of this thread's own
-        assert blas_threads() == one
+    # a thread that used it and lives on leaves this one free to set its own limits
+    used, done = threading.Event(), threading.Event()
+
+    def use_and_stay():
+        use()
+        used.set()
+        done.wait(30)
+
+    t = threading.Thread(target=use_and_stay)
+    t.start()
+    try:
+        used.wait(30)
+        with threadpool_limits(1):
+            assert blas_threads() == one
+        assert use() == one
+    finally:
+        done.set()
+        t.join(30)
     assert blas_threads() == several_threads
 
 
@@ -108,8 +123,35 @@ def test_overlapping_callers_never_leave_one_thread_behind(several_threads):
     assert blas_threads() == several_threads
 
 
+def forked(report):
+    """Fork; in the child run ``report()`` and send back its repr; the child's result."""
+    read, write = os.pipe()
+    pid = os.fork()
+    if pid == 0:
+        try:
+            os.write(write, repr(report()).encode())
+        finally:
+            os._exit(0)
+    os.close(write)
+    with os.fdopen(read) as f:
+        text = f.read()
+    os.waitpid(pid, 0)
+    return eval(text)                                   # noqa: S307 (our own child's repr)
+
+
+def child_report():
+    """In a child: its threads, those of few_frames there in a new thread (first: this
+    one would free threadpoolctl's control as it leaves) and in this one, and its
+    threads after."""
+    def use():
+        with few_frames(1):
+            return blas_threads()
+    return blas_threads(), in_thread(use), use(), blas_threads()
+
+
 @pytest.mark.skipif(not hasattr(os, "fork"), reason="needs os.fork")
-def test_a_child_forked_while_a_caller_is_inside_has_its_threads_back(several_threads):
+def test_a_child_forked_while_another_thread_is_inside_has_its_threads_back(
+        several_threads):
     inside, release = threading.Event(), threading.Event()
 
     def hold():
@@ -119,24 +161,34 @@ def test_a_child_forked_while_a_caller_is_inside_has_its_threads_back(several_th
 
     t = threading.Thread(target=hold)
     t.start()
-    inside.wait(30)
+    try:
+        inside.wait(30)
+        report = forked(child_report)
+    finally:
+        release.set()
+        t.join(30)
+    one = [1] * len(several_threads)
+    assert report == (several_threads, one, one, several_threads)
+
+
+@pytest.mark.skipif(not hasattr(os, "fork"), reason="needs os.fork")
+def test_a_caller_that_forks_goes_on_in_the_child_and_restores_there(several_threads):
     read, write = os.pipe()
-    pid = os.fork()
-    if pid == 0:                                        # the child: report and leave
+    with few_frames(1):
+        pid = os.fork()
+        if pid == 0:                                    # the child, still inside
+            inside = (blas_threads(), in_thread(blas_threads))
+    if pid == 0:
         try:
-            with few_frames(1):                         # free to own the setting here
-                inner = blas_threads()
-            os.write(write, repr((blas_threads(), inner)).encode())
+            os.write(write, repr((*inside, blas_threads())).encode())
         finally:
             os._exit(0)
     os.close(write)
     with os.fdopen(read) as f:
-        child, child_inner = eval(f.read())             # noqa: S307 (our own child's repr)
+        text = f.read()
     os.waitpid(pid, 0)
-    release.set()
-    t.join(30)
-    assert child == several_threads
-    assert child_inner == [1] * len(several_threads)
+    one = [1] * len(several_threads)
+    assert eval(text) == (one, one, several_threads)    # noqa: S307 (our own child's repr)
 
 
 def test_one_frame_prediction_runs_its_products_on_one_thread(several_threads):

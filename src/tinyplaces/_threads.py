@@ -16,8 +16,14 @@ restores the setting when it leaves, through threadpoolctl's context manager (wh
 from threadpoolctl 3.8, also gives back its "controlling thread" to the others). Whoever
 enters while it is inside (a nested call, another thread) changes nothing: it runs with
 one thread while the owner is inside and with the restored setting after, so no
-interleaving of callers leaves the library at one thread. A process forked while a
-caller is inside restores the setting in the child, where that caller does not exist.
+interleaving of callers leaves the library at one thread. (Where another thread of the
+program holds threadpoolctl's control of OpenBLAS, e.g. inside its own
+``threadpool_limits``, threadpoolctl 3.8 ignores the change: nothing changes, as for a
+batch.) A process forked while a
+caller is inside restores the setting in the child, where that caller does not exist
+(unless it forked itself: then it goes on in the child and restores as it leaves).
+With an OpenBLAS built on OpenMP, whose setting is per thread, only the owner's thread
+runs on one thread.
 The BLAS libraries are those loaded at the first call (NumPy's, which these products
 use, is loaded by then; one loaded later, e.g. by torch, is not limited).
 
@@ -53,37 +59,55 @@ def _controller():
 @contextlib.contextmanager
 def few_frames(n):
     """Within it, one BLAS thread if ``n <= FEW_FRAMES`` (and no other caller owns the
-    setting: see the module docstring); otherwise nothing changes."""
+    setting: see the module docstring); otherwise nothing changes. Leave it in the
+    thread that entered it (a ``with`` block does)."""
     if n > FEW_FRAMES:
         yield
         return
+    me = threading.get_ident()
     with _lock:
         own = _state["owner"] is None
         if own:
             controller = _controller()
-            _state["owner"] = threading.get_ident()
-            _state["before"] = [lib.num_threads for lib in controller.lib_controllers]
-    if not own:
-        yield
-        return
+            before = [lib.num_threads for lib in controller.lib_controllers]
+            _state["owner"], _state["before"] = me, before
     try:
+        if not own:
+            yield
+            return
         with controller.limit(limits=1):
             yield
     finally:
-        with _lock:
-            _state["owner"] = _state["before"] = None
+        if own:
+            with _lock:
+                if _state["owner"] == me:   # not freed meanwhile (a fork, in a child)
+                    _state["owner"] = _state["before"] = None
 
 
 def _after_fork_in_child():
-    """A child forked while a caller was inside: that caller is not in the child, so
-    the child restores the threads it found and frees the ownership."""
-    before = _state["before"]
-    if _state["owner"] is not None and before is not None:
-        for lib, n in zip(_state["controller"].lib_controllers, before, strict=False):
-            lib.set_num_threads(n)
-    _state["owner"] = _state["before"] = None
+    """In a child forked while a caller was inside. Forked by that caller itself, which
+    goes on in the child and restores on leaving, nothing changes; by another thread,
+    the caller is not in the child: the child restores the threads it found, frees the
+    ownership, and gives back threadpoolctl's control of OpenBLAS (3.8), which the
+    restore takes."""
     global _lock
     _lock = threading.Lock()   # a lock held by a thread of the parent stays held here
+    owner, before = _state["owner"], _state["before"]
+    if owner is None or owner == threading.get_ident():
+        return
+    _state["owner"] = _state["before"] = None
+    libs = _state["controller"].lib_controllers
+    if [lib.num_threads for lib in libs] == before:   # the owner's limit changed nothing
+        return
+    for lib, k in zip(libs, before, strict=False):
+        lib.set_num_threads(k)
+    try:
+        from threadpoolctl import OpenBLASController
+    except ImportError:
+        return
+    release = getattr(OpenBLASController, "clear_controlling_thread", None)
+    if release is not None:
+        release()
 
 
 if hasattr(os, "register_at_fork"):
