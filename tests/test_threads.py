@@ -29,6 +29,12 @@ def several_threads():
     assert blas_threads() == before              # every test leaves the setting as found
 
 
+def one_frame():
+    """The BLAS threads within few_frames(1)."""
+    with few_frames(1):
+        return blas_threads()
+
+
 def in_thread(fn):
     """Run ``fn`` in a new thread; its result."""
     out = {}
@@ -63,20 +69,15 @@ def test_nested_uses_restore_only_when_the_outermost_leaves(several_threads):
 
 def test_every_thread_gets_one_thread_in_turn(several_threads):
     one = [1] * len(several_threads)
-
-    def use():
-        with few_frames(1):
-            return blas_threads()
-
-    assert use() == one                                 # this thread first
-    assert in_thread(use) == one                        # then another (a ROS callback)
-    assert use() == one                                 # and this one again
+    assert one_frame() == one                           # this thread first
+    assert in_thread(one_frame) == one                  # then another (a ROS callback)
+    assert one_frame() == one                           # and this one again
     assert blas_threads() == several_threads
     # a thread that used it and lives on leaves this one free to set its own limits
     used, done = threading.Event(), threading.Event()
 
     def use_and_stay():
-        use()
+        one_frame()
         used.set()
         done.wait(30)
 
@@ -86,7 +87,7 @@ def test_every_thread_gets_one_thread_in_turn(several_threads):
         used.wait(30)
         with threadpool_limits(1):
             assert blas_threads() == one
-        assert use() == one
+        assert one_frame() == one
     finally:
         done.set()
         t.join(30)
@@ -123,15 +124,16 @@ def test_overlapping_callers_never_leave_one_thread_behind(several_threads):
     assert blas_threads() == several_threads
 
 
-def forked(report):
-    """Fork; in the child run ``report()`` and send back its repr; the child's result."""
-    read, write = os.pipe()
-    pid = os.fork()
-    if pid == 0:
-        try:
-            os.write(write, repr(report()).encode())
-        finally:
-            os._exit(0)
+def send_and_exit(write, report):
+    """In a child: send the repr of ``report()`` down the pipe, then leave."""
+    try:
+        os.write(write, repr(report()).encode())
+    finally:
+        os._exit(0)
+
+
+def received(read, write, pid):
+    """In the parent: what the child ``pid`` sent."""
     os.close(write)
     with os.fdopen(read) as f:
         text = f.read()
@@ -143,10 +145,7 @@ def child_report():
     """In a child: its threads, those of few_frames there in a new thread (first: this
     one would free threadpoolctl's control as it leaves) and in this one, and its
     threads after."""
-    def use():
-        with few_frames(1):
-            return blas_threads()
-    return blas_threads(), in_thread(use), use(), blas_threads()
+    return blas_threads(), in_thread(one_frame), one_frame(), blas_threads()
 
 
 @pytest.mark.skipif(not hasattr(os, "fork"), reason="needs os.fork")
@@ -163,7 +162,11 @@ def test_a_child_forked_while_another_thread_is_inside_has_its_threads_back(
     t.start()
     try:
         inside.wait(30)
-        report = forked(child_report)
+        read, write = os.pipe()
+        pid = os.fork()
+        if pid == 0:
+            send_and_exit(write, child_report)
+        report = received(read, write, pid)
     finally:
         release.set()
         t.join(30)
@@ -179,16 +182,9 @@ def test_a_caller_that_forks_goes_on_in_the_child_and_restores_there(several_thr
         if pid == 0:                                    # the child, still inside
             inside = (blas_threads(), in_thread(blas_threads))
     if pid == 0:
-        try:
-            os.write(write, repr((*inside, blas_threads())).encode())
-        finally:
-            os._exit(0)
-    os.close(write)
-    with os.fdopen(read) as f:
-        text = f.read()
-    os.waitpid(pid, 0)
+        send_and_exit(write, lambda: (*inside, blas_threads()))
     one = [1] * len(several_threads)
-    assert eval(text) == (one, one, several_threads)    # noqa: S307 (our own child's repr)
+    assert received(read, write, pid) == (one, one, several_threads)
 
 
 def test_one_frame_prediction_runs_its_products_on_one_thread(several_threads):
