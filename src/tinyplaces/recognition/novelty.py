@@ -316,7 +316,8 @@ class OrientationMLP(BaseEstimator):
         L = 1/n sum_i log(1 + exp(s(t_i))) + alpha (|W|^2 + |a|^2)
 
     (each rotated copy, labelled "upside down", has the score ``-s(t_i)`` and the same
-    loss term: one sum covers both) with L-BFGS from a random start, over the training
+    loss term: one sum covers both) with L-BFGS from a random start (``recognition.
+    _lbfgs``; SciPy's L-BFGS-B until the seventh session), over the training
     frames and a copy of each shifted by a random whole-pixel offset of up to
     ``max_shift`` each way (the border repeated; a robot's camera frames a room a few
     pixels differently from run to run, and these copies teach the network that an
@@ -400,7 +401,7 @@ class OrientationMLP(BaseEstimator):
 
     def fit(self, tiny, y=None):
         """Fit on upright tiny images ``tiny`` (n, 768) or (n, 24, 32), float in [0, 1]."""
-        from scipy.optimize import minimize
+        from tinyplaces.recognition._lbfgs import minimize_lbfgs
 
         validate_parameter_constraints(self._parameter_constraints, self.get_params(),
                                        caller_name=type(self).__name__)
@@ -424,12 +425,12 @@ class OrientationMLP(BaseEstimator):
         # 7x slower (0.44 s against 3.2 s for 800 frames, 2 threads on a loaded 2-core
         # machine)
         with threadpool_limits(1):
-            res = minimize(self._loss, theta, args=(X,), jac=True, method="L-BFGS-B",
-                           options={"maxiter": self.max_iter})
-        self.coef_hidden_ = res.x[:k * d].reshape(k, d).copy()
-        self.intercept_hidden_ = res.x[k * d:k * (d + 1)].copy()
-        self.coef_output_ = res.x[-k:].copy()
-        self.n_iter_, self.loss_ = int(res.nit), float(res.fun)
+            x, loss, n_iter = minimize_lbfgs(lambda t: self._loss(t, X), theta,
+                                             max_iter=self.max_iter)
+        self.coef_hidden_ = x[:k * d].reshape(k, d).copy()
+        self.intercept_hidden_ = x[k * d:k * (d + 1)].copy()
+        self.coef_output_ = x[-k:].copy()
+        self.n_iter_, self.loss_ = int(n_iter), float(loss)
         return self
 
     def decision_function(self, tiny):
