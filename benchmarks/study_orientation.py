@@ -262,13 +262,16 @@ def rff(P, kind="h1", n_features=1000, gamma=None, C=0.1, seed=0, **kw):
 
 # What the rows named "OrientationMLP ..." were measured with: the network before the
 # sixth session (no shifted copies of its own, 300 iterations); a candidate overrides them.
-_BEFORE = {"max_shift": 0, "max_iter": 300}
+_BEFORE = {"max_shift": 0, "max_iter": 300, "hidden": 32}
 
 
 def library(P, seed=0, augment=(), **kw):
     """The library's OrientationMLP as it was before the sixth session (``_BEFORE``, its
-    defaults otherwise) but ``kw``; ``"OrientationMLP defaults"``: as
-    PlaceRecognizer(random_state=seed) fits it now. ``augment`` adds upright copies of the
+    defaults otherwise) but ``kw``; ``"OrientationMLP defaults"``: the sixth session's
+    defaults (32 units, shifted copies, 150 iterations), ``"defaults 64 hidden 75 it"``:
+    the seventh's, as PlaceRecognizer(random_state=seed) fits it now. Fitted by the
+    library's optimizer of the day (SciPy's L-BFGS-B until the seventh session, then
+    ``recognition._lbfgs``). ``augment`` adds upright copies of the
     training frames: ``"mirror"`` their mirror images (left to right: still upright),
     ``"shift"`` copies of the frames (and mirrors) shifted by up to 2 pixels each way;
     ``"shifted"`` replaces each frame by such a copy (as many frames as before)."""
