@@ -1,6 +1,7 @@
 """few_frames: one BLAS thread for the products of a few frames, restored after, whatever
 the threads that call it."""
 
+import contextlib
 import os
 import threading
 
@@ -33,6 +34,29 @@ def one_frame():
     """The BLAS threads within few_frames(1)."""
     with few_frames(1):
         return blas_threads()
+
+
+@contextlib.contextmanager
+def another_thread(inside):
+    """Another thread that has used few_frames(1) (``inside`` False) or is within it
+    (True), and stays so until the block ends."""
+    ready, done = threading.Event(), threading.Event()
+
+    def run():
+        with few_frames(1) if inside else contextlib.nullcontext():
+            if not inside:
+                one_frame()
+            ready.set()
+            done.wait(30)
+
+    t = threading.Thread(target=run)
+    t.start()
+    try:
+        ready.wait(30)
+        yield
+    finally:
+        done.set()
+        t.join(30)
 
 
 def in_thread(fn):
@@ -74,23 +98,10 @@ def test_every_thread_gets_one_thread_in_turn(several_threads):
     assert one_frame() == one                           # and this one again
     assert blas_threads() == several_threads
     # a thread that used it and lives on leaves this one free to set its own limits
-    used, done = threading.Event(), threading.Event()
-
-    def use_and_stay():
-        one_frame()
-        used.set()
-        done.wait(30)
-
-    t = threading.Thread(target=use_and_stay)
-    t.start()
-    try:
-        used.wait(30)
+    with another_thread(inside=False):
         with threadpool_limits(1):
             assert blas_threads() == one
         assert one_frame() == one
-    finally:
-        done.set()
-        t.join(30)
     assert blas_threads() == several_threads
 
 
@@ -151,25 +162,12 @@ def child_report():
 @pytest.mark.skipif(not hasattr(os, "fork"), reason="needs os.fork")
 def test_a_child_forked_while_another_thread_is_inside_has_its_threads_back(
         several_threads):
-    inside, release = threading.Event(), threading.Event()
-
-    def hold():
-        with few_frames(1):
-            inside.set()
-            release.wait(30)
-
-    t = threading.Thread(target=hold)
-    t.start()
-    try:
-        inside.wait(30)
+    with another_thread(inside=True):
         read, write = os.pipe()
         pid = os.fork()
         if pid == 0:
             send_and_exit(write, child_report)
         report = received(read, write, pid)
-    finally:
-        release.set()
-        t.join(30)
     one = [1] * len(several_threads)
     assert report == (several_threads, one, one, several_threads)
 

@@ -54,12 +54,17 @@ def test_it_stops_at_max_iter_and_at_a_minimum():
 
 
 def test_steps_into_non_finite_values_are_shortened():
-    # log barrier: +inf for x <= 0; the minimum of x - log x is at 1
+    # 10 x - log x, +inf for x <= 0, its minimum at 0.1; from 0.5 the first unit step
+    # lands at -0.5, beyond the barrier
+    seen = []
+
     def fun(x):
         with np.errstate(divide="ignore", invalid="ignore"):
-            v = np.where(x > 0, x - np.log(x), np.inf)
-        return float(v.sum()), 1 - 1 / x
+            v = np.where(x > 0, 10 * x - np.log(x), np.inf)
+            seen.append(float(v.sum()))
+            return seen[-1], 10 - 1 / x
 
-    x, f, _ = minimize_lbfgs(fun, np.full(3, 0.05), max_iter=200, gtol=1e-9)
-    np.testing.assert_allclose(x, 1.0, atol=1e-6)
-    assert np.isfinite(f)
+    x, f, _ = minimize_lbfgs(fun, np.array([0.5]), max_iter=200, gtol=1e-9)
+    assert not np.isfinite(seen[1])                     # the unit step was beyond it
+    np.testing.assert_allclose(x, 0.1, atol=1e-6)
+    assert f == pytest.approx(1 + np.log(10))

@@ -66,7 +66,8 @@ def minimize_lbfgs(fun, x0, *, max_iter=100, m=10, gtol=1e-5, ftol=2.22044604925
                 break
             step *= 0.5
         else:
-            break                      # no decrease found along d
+            n_iter -= 1                # no decrease found along d: no step taken
+            break
         g_new = np.asarray(g_new, dtype=np.float64)
         s, y = x_new - x, g_new - g
         sy = s @ y

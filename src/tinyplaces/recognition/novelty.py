@@ -100,6 +100,7 @@ from tinyplaces._validation import (
     validate_parameter_constraints,
 )
 from tinyplaces.exceptions import InputError
+from tinyplaces.recognition._lbfgs import minimize_lbfgs
 
 __all__ = ["DEFAULT_QUANTILE", "MODEL_STATISTICS", "NEIGHBOUR_BANK", "ORIENTATION_ALPHA",
            "ORIENTATION_HIDDEN", "STATISTICS", "ClassMahalanobis", "CodeNeighbours",
@@ -401,8 +402,6 @@ class OrientationMLP(BaseEstimator):
 
     def fit(self, tiny, y=None):
         """Fit on upright tiny images ``tiny`` (n, 768) or (n, 24, 32), float in [0, 1]."""
-        from tinyplaces.recognition._lbfgs import minimize_lbfgs
-
         validate_parameter_constraints(self._parameter_constraints, self.get_params(),
                                        caller_name=type(self).__name__)
         flat = np.asarray(tiny, dtype=np.float32).reshape(-1, 768)

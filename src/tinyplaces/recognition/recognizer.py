@@ -992,25 +992,21 @@ class PlaceRecognizer(ClassifierMixin, TransformerMixin, BaseEstimator):
         T = self._tiny(X)
         check_fitted(self, "novelty_")
         with few_frames(len(T)):
-            return self._proba_and_scores_of(T)
-
-    def _proba_and_scores_of(self, T):
-        """:meth:`_proba_and_scores` of tiny images ``T`` (n, 768)."""
-        if self._novelty_shares_dbn():
-            # the classifier's whitening and DBN are the novelty model's: the frames are
-            # whitened and coded once for both
-            W = self._whiten(T)
-            # the upside-down copies whitened apart: for one frame two matrix-vector
-            # products take half the time of one product of two rows
-            W2 = np.concatenate([W, self._whiten(rotated_frames(T))])
-            S, codes = self._novelty_statistics(T, W2, codes=True)
-            P, _ = self._proba(T, W, codes)
-        else:
-            P, W = self._proba(T)
-            if W is not None:
-                W = np.concatenate([W, self._novelty_whiten(rotated_frames(T))])
-            S = self._novelty_statistics(T, W)
-        return P, self.novelty_.score_samples(S)
+            if self._novelty_shares_dbn():
+                # the classifier's whitening and DBN are the novelty model's: the frames are
+                # whitened and coded once for both
+                W = self._whiten(T)
+                # the upside-down copies whitened apart: for one frame two matrix-vector
+                # products take half the time of one product of two rows
+                W2 = np.concatenate([W, self._whiten(rotated_frames(T))])
+                S, codes = self._novelty_statistics(T, W2, codes=True)
+                P, _ = self._proba(T, W, codes)
+            else:
+                P, W = self._proba(T)
+                if W is not None:
+                    W = np.concatenate([W, self._novelty_whiten(rotated_frames(T))])
+                S = self._novelty_statistics(T, W)
+            return P, self.novelty_.score_samples(S)
 
     def _novelty_shares_dbn(self):
         """Whether the novelty model's whitening and DBN are the classifier's: every DBN
