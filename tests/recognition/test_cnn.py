@@ -243,8 +243,15 @@ def test_without_torch_one_line_error_names_the_extra(monkeypatch):
     with pytest.raises(InputError, match=r"pip install 'tinyplaces\[torch\]'") as err:
         TinyCNN().fit(X, y)
     assert "\n" not in str(err.value)
-    with pytest.raises(InputError, match=r"tinyplaces\[torch\]"):
-        PlaceRecognizer(features="cnn").fit(X, y)
+
+    def learned(*args, **kwargs):
+        raise AssertionError("the novelty model was learned before torch was looked for")
+
+    # at once: a recognizer of the CNN first learns its novelty model's DBNs (minutes)
+    monkeypatch.setattr(PlaceRecognizer, "_fit_alphabet", learned)
+    for call in (lambda rec: rec.fit(X, y), lambda rec: rec.fit_features(X)):
+        with pytest.raises(InputError, match=r"tinyplaces\[torch\]"):
+            call(PlaceRecognizer(features="cnn"))
 
 
 # -- the recognizer ---------------------------------------------------------------------
