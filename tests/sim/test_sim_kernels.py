@@ -165,10 +165,18 @@ def test_kernel_enlargement_is_pillows_bilinear_resize(shape):
     K.upsample2(img, out)
     ref = np.asarray(Image.fromarray(img).resize((2 * shape[1], 2 * shape[0]), Image.BILINEAR))
     np.testing.assert_array_equal(out, ref)
-    # and the JPEG written through it is the one of Pillow's resize
+    # into an RGBX buffer: the first three bytes of each pixel, the fourth untouched
+    out4 = np.full((2 * shape[0], 2 * shape[1], 4), 7, np.uint8)
+    K.upsample2(img, out4)
+    np.testing.assert_array_equal(out4[..., :3], ref)
+    assert (out4[..., 3] == 7).all()
+    # and the JPEG written through it is the one of Pillow's resize, whatever the
+    # scratch buffer's fourth byte holds
     buf = BytesIO()
     Image.fromarray(ref).save(buf, "JPEG", quality=82)
-    assert rd.encode_jpeg(img, (2 * shape[1], 2 * shape[0])) == buf.getvalue()
+    size = (2 * shape[1], 2 * shape[0])
+    assert rd.encode_jpeg(img, size) == buf.getvalue()
+    assert rd.encode_jpeg(img, size, buffer=out4) == buf.getvalue()
 
 
 def test_noise_table_is_a_standard_normal():

@@ -214,10 +214,10 @@ def develop(bank, idx, exposure, vignette, k, gain, luma_u, chroma_u, normal, ga
 
 @njit(**_OPTS)
 def upsample2(img, out):
-    """Bilinear 2x enlargement of ``img`` (h, w, 3) uint8 into ``out`` (2h, 2w, 3), the
-    bytes of Pillow's ``resize(BILINEAR)``: rows first, then columns, each output pixel
-    (3 * nearest + next nearest + 2) // 4 of its two nearest source pixels, edges
-    repeated."""
+    """Bilinear 2x enlargement of ``img`` (h, w, 3) uint8 into ``out`` (2h, 2w, 3 or
+    more; channels past 3 left as they are), the bytes of Pillow's ``resize(BILINEAR)``:
+    rows first, then columns, each output pixel (3 * nearest + next nearest + 2) // 4 of
+    its two nearest source pixels, edges repeated."""
     h, w = img.shape[0], img.shape[1]
     rows = np.empty((3, 2 * w, 3), np.int32)  # the enlarged rows r - 1, r, r + 1 (ring)
     for r in range(-1, h):

@@ -480,14 +480,17 @@ _NORMAL = ndtri((np.arange(65536) + 0.5) / 65536).astype(np.float32)
 
 def encode_jpeg(img, size, quality=82, *, buffer=None):
     """JPEG bytes of ``img`` (h, w, 3) uint8, resized to ``size`` (width, height);
-    ``buffer``: a (2h, 2w, 3) uint8 scratch array for the enlargement by 2."""
+    ``buffer``: a (2h, 2w, 4) uint8 scratch array for the enlargement by 2."""
     h, w = img.shape[:2]
     K = compiled()
     if K is not None and tuple(size) == (2 * w, 2 * h):  # Pillow's bytes, 2x faster
-        big = np.empty((2 * h, 2 * w, 3), np.uint8) if buffer is None else buffer
-        K.upsample2(np.ascontiguousarray(img), big)
-        img = big
-    im = Image.fromarray(img, "RGB")
+        big = np.empty((2 * h, 2 * w, 4), np.uint8) if buffer is None else buffer
+        K.upsample2(np.ascontiguousarray(img), big)   # the first 3 of 4 bytes a pixel
+        # Pillow keeps RGB as 4 bytes a pixel: an RGBX buffer is its image as it is (no
+        # copy; the JPEG encoder reads R, G, B and skips X: the same bytes)
+        im = Image.frombuffer("RGBX", tuple(size), big, "raw", "RGBX", 0, 1)
+    else:
+        im = Image.fromarray(img, "RGB")
     if im.size != tuple(size):
         im = im.resize(tuple(size), Image.BILINEAR)
     buf = io.BytesIO()

@@ -314,7 +314,7 @@ def render_sequence(lab, sequence, out, settings, on_frames=None):
     # one set of buffers for every frame: fresh ones would cost page faults each time
     idx = np.empty((rh, rw), np.int32)
     img = np.empty((rh, rw, 3), np.uint8)
-    big = np.empty((2 * rh, 2 * rw, 3), np.uint8)
+    big = np.empty((2 * rh, 2 * rw, 4), np.uint8)   # RGBX, see rd.encode_jpeg
     for i in range(len(poses)):
         x, y, th, om = poses[i]
         rd.bank_index(baked, x, y, th, rw, rh, out=idx)
