@@ -12,6 +12,9 @@ from threadpoolctl import threadpool_info, threadpool_limits
 from tinyplaces import PlaceRecognizer
 from tinyplaces._threads import FEW_FRAMES, few_frames
 
+# the process's own BLAS setting, not the one tests/conftest.py gives xdist workers
+pytestmark = pytest.mark.blas_threads
+
 
 def blas_threads():
     return [lib["num_threads"] for lib in threadpool_info() if lib["user_api"] == "blas"]
