@@ -46,8 +46,8 @@ def main(argv=None):
     det = NoveltyDetector().fit(S["held"])
     up = P["fault_name"] == "upside_down"
     caught = det.predict(S["fault"][up]) | P["fault_unsure"][up]
-    rotated = P["T_fault"][up].reshape(-1, 24, 32)
-    d = vertical_mirror_distance(rotated[:, ::-1, ::-1])           # of the upright frames
+    # of the upright frames; the same of their rotated copies (rot180 keeps the measure)
+    d = vertical_mirror_distance(P["T_fault"][up])
     print(f"world seed {a.world_seed}, {a.settings}: upside-down answered novel or unknown "
           f"{caught.mean():.4f} of {len(caught)} ({(~caught).sum()} missed)")
     for name, m in (("caught", caught), ("missed", ~caught)):

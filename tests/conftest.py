@@ -13,6 +13,7 @@ import signal
 
 import numpy  # noqa: F401  (its OpenBLAS reads its thread setting as it loads)
 import pytest
+import scipy.linalg  # noqa: F401  (SciPy's own OpenBLAS, likewise)
 
 if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
     signal.signal(signal.SIGINT, signal.default_int_handler)
@@ -20,8 +21,7 @@ if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
 
 def _threads_per_worker():
     """Threads for each pytest-xdist worker: the cores shared among the workers
-    (scikit-learn's conftest does the same); None outside xdist or where every worker
-    can keep its threads."""
+    (scikit-learn's conftest does the same); None outside xdist."""
     workers = int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1"))
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (
         os.cpu_count() or 1)
@@ -31,32 +31,43 @@ def _threads_per_worker():
 # Two workers on two cores, each with two BLAS (and torch) threads: the small products of
 # the tests waited on threads the other worker held (one test took 84 s in the suite
 # against 8 s alone, 9 s alone with one thread beside a busy core; the suite 10 min 38 s
-# against 4 min 50 s with a thread a worker). The share holds for the whole worker, its
+# against 4 min 16 s with a thread a worker). The share holds for the whole worker, its
 # module fixtures included: a fit at another thread count rounds otherwise, and the tests
 # of "same seed, same model" compare fits of fixtures and tests.
 THREADS_PER_WORKER = _threads_per_worker()
 if THREADS_PER_WORKER is not None:
     # for the OpenMP runtimes loaded from here on (torch's) and the tests' subprocesses;
-    # NumPy's OpenBLAS, loaded with NumPy above, has read its own setting (this is
-    # its fallback)
+    # NumPy's and SciPy's OpenBLAS, loaded above, have read their own settings (this is
+    # their fallback)
     os.environ.setdefault("OMP_NUM_THREADS", str(THREADS_PER_WORKER))
-_LIMITS = []   # the worker's threadpoolctl limit, while it holds
+_LIMITS = []   # the worker's threadpoolctl limit (None: nothing was over), while it holds
 
 
 def _limit():
-    from threadpoolctl import threadpool_limits
+    """Each BLAS library above the worker's share down to it (none raised: a user's
+    OPENBLAS_NUM_THREADS=1 stays, but for a library that shares its threadpoolctl prefix
+    with one above, as NumPy's and SciPy's OpenBLAS do), and no thread left holding
+    threadpoolctl's control of
+    OpenBLAS (from threadpoolctl 3.8 only that thread may change it; the setting is the
+    process's and stays), so that ``few_frames`` in any thread still sets it."""
+    from threadpoolctl import OpenBLASController, threadpool_info, threadpool_limits
 
-    _LIMITS.append(threadpool_limits(limits=THREADS_PER_WORKER, user_api="blas"))
+    over = {lib["prefix"]: THREADS_PER_WORKER for lib in threadpool_info()
+            if lib["user_api"] == "blas" and (lib["num_threads"] or 0) > THREADS_PER_WORKER}
+    _LIMITS.append(threadpool_limits(limits=over) if over else None)
+    OpenBLASController.clear_controlling_thread(force=True)
 
 
 def _unlimit():
-    """The process's own BLAS setting back, and no thread holding threadpoolctl's
-    control of OpenBLAS (from threadpoolctl 3.8 only that thread may change it)."""
+    """The process's own BLAS settings back, and again no thread holding threadpoolctl's
+    control of OpenBLAS."""
     from threadpoolctl import OpenBLASController
 
-    OpenBLASController.clear_controlling_thread(force=True)
-    _LIMITS.pop().restore_original_limits()
-    OpenBLASController.clear_controlling_thread(force=True)
+    limits = _LIMITS.pop()
+    if limits is not None:
+        OpenBLASController.clear_controlling_thread(force=True)
+        limits.restore_original_limits()
+        OpenBLASController.clear_controlling_thread(force=True)
 
 
 @pytest.fixture(scope="session", autouse=True)

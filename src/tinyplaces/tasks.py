@@ -75,14 +75,6 @@ def train_model(data, model_path, *, labs=None, parts=None, sequences=None, cond
     if not folder.is_dir():  # say so now, not after training
         raise InputNotFoundError(f"Cannot save the model to {model_path}: the folder "
                                 f"{folder} does not exist.")
-    tiny, index, _ = load_tiny(_training_split(data), labs=labs, parts=parts,
-                               sequences=sequences, conditions=conditions, cache=cache,
-                               topic=topic, labels=labels)
-    labels = _labels(index)
-    rows = np.arange(len(index))
-    if max_frames is not None and len(rows) > max_frames:
-        rows = rows[np.linspace(0, len(rows) - 1, max_frames).round().astype(int)]
-    seq = np.asarray(index["sequence_id"])[rows]
     on_device = {} if device == "cpu" else {"device": device}
     dbn_params = None if features == "cnn" or not on_device else {
         **default_dbn_params(len(hidden_layer_sizes)), **on_device}
@@ -93,6 +85,15 @@ def train_model(data, model_path, *, labs=None, parts=None, sequences=None, cond
                           n_iter=n_iter, C=C, backend=backend, dbn_params=dbn_params,
                           cnn_params=cnn_params, calibration=calibration,
                           fine_tune=fine_tune, augment=augment, random_state=random_state)
+    rec._validate()   # a bad setting or a missing extra (torch), before the decoding
+    tiny, index, _ = load_tiny(_training_split(data), labs=labs, parts=parts,
+                               sequences=sequences, conditions=conditions, cache=cache,
+                               topic=topic, labels=labels)
+    labels = _labels(index)
+    rows = np.arange(len(index))
+    if max_frames is not None and len(rows) > max_frames:
+        rows = rows[np.linspace(0, len(rows) - 1, max_frames).round().astype(int)]
+    seq = np.asarray(index["sequence_id"])[rows]
     rec.fit(tiny[rows], labels[rows], lengths=run_lengths(seq))
     if len(rows) < len(index) and head == "softmax":
         # the filter runs at every frame: count its transitions between consecutive frames

@@ -71,7 +71,13 @@ def test_cnn_option_mistakes_are_one_line(tiny_world, tmp_path):  # noqa: F811
 
 
 def test_cnn_without_torch_is_one_line(tiny_world, tmp_path, monkeypatch):  # noqa: F811
+    from tinyplaces import tasks
+
+    def decoded(*args, **kwargs):
+        raise AssertionError("the frames were decoded before torch was looked for")
+
     monkeypatch.setitem(sys.modules, "torch", None)     # import torch raises ImportError
+    monkeypatch.setattr(tasks, "load_tiny", decoded)    # said before any decoding
     result = runner.invoke(app, ["train", str(tiny_world), "-o", str(tmp_path / "m.tp"),
                                  *CNN])
     assert result.exit_code == 1

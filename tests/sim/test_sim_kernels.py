@@ -177,6 +177,8 @@ def test_kernel_enlargement_is_pillows_bilinear_resize(shape):
     size = (2 * shape[1], 2 * shape[0])
     assert rd.encode_jpeg(img, size) == buf.getvalue()
     assert rd.encode_jpeg(img, size, buffer=out4) == buf.getvalue()
+    with pytest.raises(ValueError, match="buffer must be"):   # the layout before RGBX
+        rd.encode_jpeg(img, size, buffer=out)
 
 
 def test_noise_table_is_a_standard_normal():

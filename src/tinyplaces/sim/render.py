@@ -485,6 +485,10 @@ def encode_jpeg(img, size, quality=82, *, buffer=None):
     K = compiled()
     if K is not None and tuple(size) == (2 * w, 2 * h):  # Pillow's bytes, 2x faster
         big = np.empty((2 * h, 2 * w, 4), np.uint8) if buffer is None else buffer
+        if big.shape != (2 * h, 2 * w, 4) or big.dtype != np.uint8 or not (
+                big.flags.c_contiguous):
+            raise ValueError(f"buffer must be a C-contiguous (2h, 2w, 4) = {(2 * h, 2 * w, 4)} "
+                             f"uint8 array; got {big.shape} {big.dtype}.")
         K.upsample2(np.ascontiguousarray(img), big)   # the first 3 of 4 bytes a pixel
         # Pillow keeps RGB as 4 bytes a pixel: an RGBX buffer is its image as it is (no
         # copy; the JPEG encoder reads R, G, B and skips X: the same bytes)
