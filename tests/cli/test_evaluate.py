@@ -1,6 +1,7 @@
 """tinyplaces evaluate through typer's runner."""
 
 import json
+import sys
 
 import pytest
 from test_train import model, monkeypatch_session, tiny_world  # noqa: F401 (fixtures)
@@ -179,6 +180,25 @@ def test_device_and_output_mistakes_fail_first(tiny_world, tmp_path):  # noqa: F
         assert result.exit_code == 1 and what in result.output, result.output
     result = runner.invoke(app, ["train", str(tiny_world), "-o", str(tmp_path)])
     assert result.exit_code == 1 and "it is a folder" in result.output
+
+
+def test_torch_backend_without_torch_fails_first(tiny_world, tmp_path, monkeypatch):  # noqa: F811
+    from tinyplaces import tasks
+    from tinyplaces.experiments import reproduce as experiments
+
+    def work(*args, **kwargs):
+        raise AssertionError("work began before torch was looked for")
+
+    monkeypatch.setitem(sys.modules, "torch", None)     # import torch raises ImportError
+    monkeypatch.setattr(tasks, "load_tiny", work)
+    monkeypatch.setattr(experiments, "reproduce", work)
+    for args in (["train", str(tiny_world), "-o", str(tmp_path / "m.tp"), "--backend",
+                  "torch"],
+                 ["reproduce", "--quick", "--backend", "torch", "--out", str(tmp_path / "r")]):
+        result = runner.invoke(app, args)
+        assert result.exit_code == 1, (args, result.output)
+        assert result.output.strip() == ("error: --backend torch needs PyTorch: pip install "
+                                         "'tinyplaces[torch]'."), result.output
 
 
 def test_thresholds_from_python_and_warnings_in_one_line(capsys):

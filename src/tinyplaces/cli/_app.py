@@ -128,16 +128,21 @@ def _warn_one_line(message, category, filename, lineno, file=None, line=None):
 
 
 def check_device(device, backend):
-    """Fail at once, in one line, on a torch device that cannot be used here."""
-    if device == "cpu":
+    """Fail at once, in one line, on a backend or torch device that cannot be used here
+    (not after the frames are decoded): ``--backend torch`` and a device other than the
+    CPU need PyTorch, and such a device needs the torch backend."""
+    if device == "cpu" and backend != "torch":
         return
-    if backend not in ("torch", "auto"):
+    if device != "cpu" and backend not in ("torch", "auto"):
         raise InputError(f"--device {device} needs --backend torch.")
     try:
         import torch
     except ImportError:
-        raise InputError(f"--device {device} needs PyTorch: pip install "
-                         "'tinyplaces[torch]'.") from None
+        what = "--backend torch" if device == "cpu" else f"--device {device}"
+        raise InputError(f"{what} needs PyTorch: pip install 'tinyplaces[torch]'."
+                         ) from None
+    if device == "cpu":
+        return
     try:
         dev = torch.device(device)
     except RuntimeError as exc:

@@ -83,7 +83,8 @@ def train(
     if fine_tune and (features != "dbn" or head != "softmax"):
         raise InputError(f"--fine-tune needs --features dbn and --head softmax; got "
                          f"--features {features} --head {head}.")
-    check_device(device, "torch" if features == "cnn" else backend)
+    # the CNN's own check (the recognizer's) says that the CNN needs PyTorch
+    check_device(device, "torch" if features == "cnn" and device != "cpu" else backend)
     if max_frames is not None and max_frames < 2:
         raise InputError(f"--max-frames must be at least 2; got {max_frames}.")
     try:
