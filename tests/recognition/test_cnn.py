@@ -250,8 +250,9 @@ def test_without_torch_one_line_error_names_the_extra(monkeypatch):
     # at once: a recognizer of the CNN first learns its novelty model's DBNs (minutes)
     monkeypatch.setattr(PlaceRecognizer, "_fit_alphabet", learned)
     for call in (lambda rec: rec.fit(X, y), lambda rec: rec.fit_features(X)):
-        with pytest.raises(InputError, match=r"tinyplaces\[torch\]"):
-            call(PlaceRecognizer(features="cnn"))
+        for rec in (PlaceRecognizer(features="cnn"), PlaceRecognizer(backend="torch")):
+            with pytest.raises(InputError, match=r"tinyplaces\[torch\]"):
+                call(rec)
 
 
 # -- the recognizer ---------------------------------------------------------------------

@@ -316,6 +316,15 @@ def _signs(be, n, n_pos):
     return signs
 
 
+def require_torch():
+    """``import torch``, or a one-line InputError naming the extra to install."""
+    try:
+        import torch  # noqa: F401
+    except ImportError as exc:
+        raise InputError("backend='torch' needs PyTorch: pip install 'tinyplaces[torch]'"
+                         ) from exc
+
+
 def get_backend(name, dtype, device="cpu", precision="float32"):
     """Return the backend called ``name`` ("numpy" or "torch") for arrays of ``dtype``;
     ``precision`` "bfloat16" (torch only, checked by TorchBackend) for bfloat16 products."""
@@ -328,10 +337,6 @@ def get_backend(name, dtype, device="cpu", precision="float32"):
                              "(NumPy has only float32 products); got backend='numpy'.")
         return NumpyBackend(dtype)
     if name == "torch":
-        try:
-            import torch  # noqa: F401
-        except ImportError as exc:
-            raise InputError("backend='torch' needs PyTorch: pip install 'tinyplaces[torch]'"
-                             ) from exc
+        require_torch()
         return TorchBackend(dtype, device or "cpu", precision)
     raise InputError(f"Unknown backend {name!r}; expected 'numpy' or 'torch'.")

@@ -458,10 +458,15 @@ class PlaceRecognizer(ClassifierMixin, TransformerMixin, BaseEstimator):
         if self.features == "cnn" and self.head != "softmax":
             raise InputError(f"features='cnn' needs head='softmax' (the network ends in its "
                              f"own softmax); got head={self.head!r}.")
-        if self.features == "cnn":   # before the novelty model's DBNs are learned
+        # before the frames are decoded and the novelty model's DBNs learned
+        if self.features == "cnn":
             from tinyplaces.recognition.cnn import import_torch
 
             import_torch()
+        if self.backend == "torch":   # every recognizer learns a DBN (the novelty model's)
+            from tinyplaces.rbm._backend import require_torch
+
+            require_torch()
         if (not isinstance(self.fine_tune, str) and self.fine_tune
                 and (self.features != "dbn" or self.head != "softmax")):
             raise InputError(f"fine_tune=True back-propagates through the DBN into the "
