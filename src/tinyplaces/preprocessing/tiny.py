@@ -34,6 +34,12 @@ Bit depth: Pillow's ``convert("L")`` clips images of more than 8 bits (a 16-bit
 photograph would come out white), so :func:`gray_levels` scales those to 8-bit units
 instead ("I;16" by 1/257, "I" read as 16-bit, "F" as fractions of white); see there.
 
+Orientation: a file's EXIF Orientation tag (a phone's photograph stored sideways, shown
+upright) is applied before the crop, as every image viewer does: the tiny image is of
+the picture as shown. Such JPEGs are decoded by Pillow (draft mode where both stored
+sides are multiples of the scale, so that the turned block grid is the shown image's;
+else in full), then turned. A camera's frames carry no such tag and keep the fast path.
+
 Frames already decoded (a camera driver's arrays) go through :func:`tiny_frame`: the
 array becomes the image its lossless 8-bit file would decode to, then follows the same
 full-decode path as a file.
@@ -47,7 +53,7 @@ import re
 from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
 
 import numpy as np
-from PIL import Image
+from PIL import Image, ImageOps
 
 from tinyplaces._validation import (
     Integral,
@@ -64,8 +70,8 @@ except ImportError:  # pragma: no cover - depends on the environment
     _simplejpeg = None
 
 __all__ = ["HEIGHT", "WIDTH", "area_weights", "crop_box", "frame_image", "gray_levels",
-           "jpeg_scale", "mirror_images", "tiny_frame", "tiny_from_array", "tiny_image",
-           "tiny_images"]
+           "jpeg_orientation", "jpeg_scale", "mirror_images", "tiny_frame", "tiny_from_array",
+           "tiny_image", "tiny_images"]
 
 HEIGHT, WIDTH = 24, 32
 ASPECT = WIDTH / HEIGHT  # 4:3
@@ -282,25 +288,80 @@ def _decode_tiny_simplejpeg(data):
     return _reduce_gray(gray[:, :, 0], box)
 
 
+_ORIENTATION = 0x0112   # the EXIF tag
+
+
+def _tiff_orientation(tiff):
+    """The Orientation (1-8) in the first IFD of an EXIF TIFF block, 1 where it has none
+    or cannot be read."""
+    order = {b"II": "little", b"MM": "big"}.get(bytes(tiff[:2]))
+    if order is None or len(tiff) < 8:
+        return 1
+    ifd = int.from_bytes(tiff[4:8], order)
+    if ifd + 2 > len(tiff):
+        return 1
+    for k in range(int.from_bytes(tiff[ifd:ifd + 2], order)):
+        e = ifd + 2 + 12 * k
+        if e + 12 > len(tiff):
+            return 1
+        if int.from_bytes(tiff[e:e + 2], order) == _ORIENTATION:
+            v = int.from_bytes(tiff[e + 8:e + 10], order)  # a SHORT, first in its field
+            return v if 1 <= v <= 8 else 1
+    return 1
+
+
+def jpeg_orientation(data):
+    """The EXIF Orientation (1-8) of JPEG bytes, 1 where there is none: read from the
+    APP1 "Exif" segment among the markers before the image data (a few microseconds; no
+    decoding). 2-8: the stored pixels are to be mirrored and/or turned to be shown."""
+    i, n = 2, len(data)
+    while i + 4 <= n and data[i] == 0xFF:
+        marker = data[i + 1]
+        if marker == 0xFF:                         # a fill byte before a marker
+            i += 1
+            continue
+        if marker in (0xD9, 0xDA):                 # the end, or the scan: no EXIF before
+            return 1
+        length = int.from_bytes(data[i + 2:i + 4], "big")
+        if marker == 0xE1 and data[i + 4:i + 10] == b"Exif\0\0":
+            return _tiff_orientation(data[i + 10:i + 2 + length])
+        i += 2 + length
+    return 1
+
+
+def _orientation(im):
+    """The EXIF Orientation (1-8) of an opened PIL image, 1 where it has none."""
+    try:
+        v = im.getexif().get(_ORIENTATION, 1)
+    except Exception:  # noqa: BLE001 (an unreadable EXIF block: the pixels as stored)
+        return 1
+    return v if isinstance(v, int) and 1 <= v <= 8 else 1
+
+
 def _decode_tiny(data, fast, name=None):
     """bytes (or a decoded PIL image: a raw camera message) -> (24, 32) uint8: decode,
-    grayscale, crop 4:3, area average, round."""
+    grayscale, turn as its EXIF Orientation says, crop 4:3, area average, round."""
     if fast and _simplejpeg is not None and isinstance(data, (bytes, bytearray)) \
-            and data[:3] == b"\xff\xd8\xff":
+            and data[:3] == b"\xff\xd8\xff" and jpeg_orientation(data) == 1:
         tiny = _decode_tiny_simplejpeg(data)
         if tiny is not None:
             return tiny
     im = data if isinstance(data, Image.Image) else Image.open(io.BytesIO(data))
-    size = im.size
-    x0, y0, bw, bh = crop_box(*size)
+    turn = _orientation(im)
+    size = im.size                                       # as stored
+    shown = size if turn < 5 else size[::-1]             # 5-8 turn by a quarter
+    x0, y0, bw, bh = crop_box(*shown)
     if fast and im.format == "JPEG":
-        s = jpeg_scale(*size, (x0, y0, bw, bh))
-        if s > 1:
+        s = jpeg_scale(*shown, (x0, y0, bw, bh))
+        # a turned image's block grid is the shown one's only if whole blocks fill it
+        if s > 1 and (turn == 1 or (size[0] % s == 0 and size[1] % s == 0)):
             want = (math.ceil(size[0] / s), math.ceil(size[1] / s))
             im.draft("L", want)
             if im.size != want:  # Pillow chose another scale (_draft_scale): its ratio
                 s = size[0] / im.size[0]
             x0, y0, bw, bh = _scaled_box((x0, y0, bw, bh), s)
+    if turn != 1:
+        im = ImageOps.exif_transpose(im)
     return _reduce(im, (x0, y0, bw, bh), name)
 
 
