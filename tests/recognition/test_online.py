@@ -127,6 +127,10 @@ def test_novel_frames_are_answered_novel_and_carry_no_evidence(run):
     white = np.full((120, 160, 3), 255, dtype=np.uint8)       # a blinded camera
     result = online.step(white)
     assert result.decision == "novel"
+    # never accepted, whatever its probabilities (a low threshold accepts almost all)
+    assert not result.accepted and result.posterior.max() >= 1 / len(model.classes_)
+    low = OnlineRecognizer(model, temporal=False, threshold=1e-9).step(white)
+    assert low.decision == "novel" and not low.accepted
     # the filter only predicted: the posterior is the last one moved by the transitions
     np.testing.assert_allclose(result.posterior, first.posterior @ model.hmm_.transmat_)
     assert OnlineRecognizer(model, novelty=False).step(white).decision != "novel"

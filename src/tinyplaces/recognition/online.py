@@ -34,8 +34,8 @@ __all__ = ["FrameWorker", "LatestFrame", "OnlineRecognizer", "Result", "posterio
 class Result:
     """What one frame gave: ``posterior`` (n_classes,) in the order of ``classes``,
     ``decision`` (a room, the unknown label, or ``"novel"``; ``"skipped"`` when the frame
-    could not be decoded), ``accepted`` (posterior max >= threshold), ``stamp`` (s, or
-    None), ``error`` (why a frame was skipped, else None), ``latency`` (s from
+    could not be decoded), ``accepted`` (not novel, and posterior max >= threshold),
+    ``stamp`` (s, or None), ``error`` (why a frame was skipped, else None), ``latency`` (s from
     :meth:`FrameWorker.submit` to the end of ``publish``, set by the worker)."""
 
     __slots__ = ("accepted", "classes", "decision", "error", "latency", "posterior", "stamp")
@@ -209,7 +209,9 @@ class OnlineRecognizer:
                               unknown_label=self.model.unknown_label)[0])
         if novel:
             decision = self.model.novelty_label
-        accepted = self.threshold is None or bool(posterior.max() >= self.threshold)
+        # a novel frame is no room, whatever its probabilities (as ``predict_frames``)
+        accepted = not novel and (self.threshold is None
+                                  or bool(posterior.max() >= self.threshold))
         return Result(self.classes_.tolist(), posterior, decision, accepted, stamp)
 
     def _skipped(self, stamp, exc):
