@@ -163,6 +163,31 @@ def test_errors_name_the_problem():
         PlaceRecognizer(head="tree").fit(X, y)
 
 
+def test_labels_lengths_and_settings_are_checked_before_any_work(monkeypatch):
+    from tinyplaces.preprocessing import TinyImages
+
+    X, y = rooms_data(5)
+
+    def work(*args, **kwargs):
+        raise AssertionError("frames decoded before the check")
+
+    monkeypatch.setattr(TinyImages, "fit_transform", work)
+    monkeypatch.setattr(TinyImages, "transform", work)
+    for labels, lengths, what in ((y[:-1], None, "got 14 labels for 15 images"),
+                                  (y, [5, 5], "sum to 10, but there are 15"),
+                                  (y, [7, 8.0], "integers")):
+        with pytest.raises(ValueError, match=what):
+            PlaceRecognizer(**SMALL).fit(X, labels, lengths=lengths)
+    # the nested settings too (they reached the DBN's fit after the decoding, before)
+    for kw, what in (({"hidden_layer_sizes": (0, 16)}, "hidden_layer_sizes"),
+                     ({"whitening_params": {"epsilon": -1}}, "epsilon"),
+                     ({"dbn_params": {"layer_params": [{"learning_rate": -1}, {}]}},
+                      "learning_rate"),
+                     ({"tiny_params": {"n_jobs": "x"}}, "n_jobs")):
+        with pytest.raises(ValueError, match=what):
+            PlaceRecognizer(**{**SMALL, **kw}).fit(X, y)
+
+
 def test_a_frame_index_brings_its_runs_to_the_filter(tmp_path):
     """With a FrameIndex and no lengths, the filter restarts at each run (sequence_id)
     and no transition is counted across two runs."""

@@ -132,6 +132,13 @@ class DBN(TransformerMixin, BaseEstimator):
             out.append((cls, settings))
         return out
 
+    def _check_settings(self):
+        """The DBN's parameters and each layer's, as :meth:`fit` checks them, without
+        data (a recognizer checks them before it decodes any frame)."""
+        self._validate_params()
+        for cls, params in self._layer_settings():
+            cls(**params)._validate_params()
+
     @_fit_context(prefer_skip_nested_validation=False)
     def fit(self, X, y=None):
         """Train the layers greedily, bottom first. Returns ``self``.

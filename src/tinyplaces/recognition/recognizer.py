@@ -193,6 +193,24 @@ def make_head(head="softmax", *, C=None, max_iter=1000, random_state=None):
                      random_state=random_state)
 
 
+def _n_images(X):
+    """How many images ``X`` holds, before decoding: its rows (an array, sparse too), its
+    length (paths, a FrameIndex, a store), or None where it has neither."""
+    shape = getattr(X, "shape", None)
+    if shape is not None and len(shape) >= 1:
+        return int(shape[0])
+    try:
+        return len(X)
+    except TypeError:
+        return None
+
+
+def _one_label_per_image(y, n):
+    if y.shape != (n,):
+        raise InputError(f"y must hold one label per image: got {y.size} labels for {n} "
+                         "images.")
+
+
 def _lengths_of(X, lengths):
     """``lengths`` as given, else a FrameIndex's runs of ``sequence_id`` (so that no
     transition is counted, and the filter never runs, across two runs), else None."""
@@ -476,6 +494,14 @@ class PlaceRecognizer(ClassifierMixin, TransformerMixin, BaseEstimator):
         if unknown:
             raise InputError(f"fine_tune_params: unknown keys {sorted(unknown)}; expected "
                              f"some of {sorted(DEFAULT_FINE_TUNE)}.")
+        # the nested settings (tiny_params, whitening_params, hidden_layer_sizes,
+        # dbn_params, cnn_params, C), before any frame is decoded
+        for name, step in self._make_feature_steps():
+            if name != "dbn" and hasattr(step, "_parameter_constraints"):
+                step._validate_params()
+        self._make_dbn()._check_settings()   # the classifier's, or the novelty model's
+        head = self._make_head()
+        head._validate() if self.features == "cnn" else head._validate_params()
 
     def _make_feature_steps(self):
         from tinyplaces.preprocessing import TinyImages, ZCAWhitening
@@ -534,7 +560,12 @@ class PlaceRecognizer(ClassifierMixin, TransformerMixin, BaseEstimator):
         -------
         self : PlaceRecognizer
         """
-        self._check_labels(y)   # before the features are learned: fail early
+        # before the frames are decoded and the features learned: fail early
+        y = self._check_labels(y)
+        n = _n_images(X)
+        if n is not None:   # else fit_head checks it once the frames are decoded
+            _one_label_per_image(y, n)
+            check_lengths(_lengths_of(X, lengths), n)
         return self.fit_features(X).fit_head(X, y, lengths)
 
     def fit_features(self, X, y=None):
@@ -658,9 +689,7 @@ class PlaceRecognizer(ClassifierMixin, TransformerMixin, BaseEstimator):
                 delattr(self, name)
         tiny = self._tiny(X)                                       # (n, 768)
         F = self._features(tiny)
-        if y.shape != (F.shape[0],):
-            raise InputError(f"y must hold one label per image: got {y.size} labels for "
-                             f"{F.shape[0]} images.")
+        _one_label_per_image(y, F.shape[0])
         Fm = self._mirror_features(tiny)       # (n, d) with augment="flip", else None
         held = self._fine_tune_held_out(y, _lengths_of(X, lengths))
         self.fine_tuned_ = held is not None
