@@ -3,7 +3,16 @@ import warnings
 
 import numpy as np
 import pytest
-from cold_tree import PLACES, names_of, real_lists, write_real, write_sequence, write_tar
+from cold_tree import (
+    PLACES,
+    gray_of,
+    jpeg_bytes,
+    names_of,
+    real_lists,
+    write_real,
+    write_sequence,
+    write_tar,
+)
 
 from tinyplaces.datasets import (
     FrameSkippedWarning,
@@ -188,6 +197,26 @@ def test_empty_or_unrecognised_folder(tmp_path):
         load_cold(tmp_path)
     with pytest.raises(FileNotFoundError, match="does not exist"):
         load_cold(tmp_path / "nope")
+
+
+def test_a_cold_tree_with_a_mistake_is_not_read_as_an_image_folder(tmp_path):
+    """load_data (what train and evaluate read) falls back to an image folder only where
+    there is no COLD sequence at all: the runs of a lab folder it cannot name were read
+    as two "rooms" before, and trained on."""
+    from tinyplaces.datasets import load_data
+
+    names = [f"t{i}.000000_x0.0_y0.0_a0.0.jpeg" for i in range(1, 4)]
+    for seq in ("seq1_cloudy1", "seq1_night1"):
+        write_sequence(tmp_path / "unnamed" / "runs-of-my-lab", seq,
+                       "".join(f"{n} CR-A\n" for n in names), names)
+    with pytest.raises(ValueError, match="Cannot tell which COLD lab"):
+        load_data(tmp_path / "unnamed" / "runs-of-my-lab")
+    folder = tmp_path / "photos"                # no sequence: an image folder, as before
+    for room in ("kitchen", "office"):
+        (folder / room).mkdir(parents=True)
+        (folder / room / "a.jpg").write_bytes(jpeg_bytes(gray_of(1)))
+    index, kind = load_data(folder)
+    assert kind == "folder" and sorted(set(index["label"])) == ["kitchen", "office"]
 
 
 def _cold_tar(path, names, lst_first=True, links=(), listed=None):

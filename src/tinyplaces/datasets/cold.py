@@ -45,6 +45,11 @@ def _part_of_path(path):
 _REQUIRED = object()
 
 
+class NoColdSequencesError(InputError):
+    """No COLD sequence folder or tar under the path: the data is of another kind (an
+    image folder, bags), not a COLD tree with a mistake in it."""
+
+
 def _lab_of(parts, seq_where, default=_REQUIRED):
     for name in reversed(parts):
         lab = canonical_lab(name)
@@ -365,7 +370,8 @@ def load_cold(root, labs=None, parts=None, sequences=None, conditions=None):
         raise InputNotFoundError(f"No COLD data at {root}: the path does not exist.")
     found = _find_sequences(root)
     if not found:
-        raise InputError(f"No COLD sequences found under {root}. Expected {_LAYOUT}.")
+        raise NoColdSequencesError(f"No COLD sequences found under {root}. Expected "
+                                   f"{_LAYOUT}.")
     lab_set = _normalise_filter(labs, "lab", _lab_filter)
     part_set = _normalise_filter(parts, "part", lambda v: str(v).upper()
                                  if str(v).upper() in ("A", "B") else None)

@@ -26,7 +26,7 @@ from tinyplaces.datasets._sources import (
     scan_tar,
     warn_skipped,
 )
-from tinyplaces.datasets.cold import load_cold, read_places_lst
+from tinyplaces.datasets.cold import NoColdSequencesError, load_cold, read_places_lst
 from tinyplaces.datasets.folders import (
     IMAGE_EXTENSIONS,
     load_image_folder,
@@ -84,7 +84,10 @@ def load_data(path, *, labs=None, parts=None, sequences=None, conditions=None, t
     try:
         return load_cold(path, labs=labs, parts=parts, sequences=sequences,
                          conditions=conditions), "cold"
-    except (ValueError, FileNotFoundError) as cold_error:
+    except NoColdSequencesError as cold_error:
+        # only where there is no COLD sequence at all: a COLD tree with a mistake in it
+        # (a lab folder not recognised, no labelled frame) says so, rather than being
+        # read as an image folder whose "rooms" are its runs
         if any(v is not None for v in (labs, parts, sequences, conditions)) or \
                 path.is_file():
             raise
