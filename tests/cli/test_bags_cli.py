@@ -92,6 +92,15 @@ def test_a_bag_without_labels_is_one_line_for_train(bags, tmp_path):
         f"error: {bag} holds no labelled frame: its bags have no /place topic "
         "(std_msgs/String); give the rooms as a CSV of start,end,label intervals or a "
         "std_msgs/String topic (--labels)."]
+    # beside labelled bags, it would have been trained as a room named ""
+    folder = tmp_path / "mixed"
+    folder.mkdir()
+    for b in bags["ros1"]:
+        (folder / b.name).write_bytes(b.read_bytes())
+    (folder / bag.name).write_bytes(bag.read_bytes())
+    res = runner.invoke(app, ["train", str(folder), "-o", str(tmp_path / "m.tp"), *FAST])
+    assert res.exit_code == 1 and len(res.output.strip().splitlines()) == 1, res.output
+    assert f"{folder / bag.name} holds no labelled frame where the other bags" in res.output
 
 
 def test_predict_on_folders_of_bags_and_several_camera_topics(model, bags, tmp_path,  # noqa: F811

@@ -47,14 +47,23 @@ def refuse_selections(path, what, hint, *selections):
 
 def _labelled_bags(path, bags, topic, labels):
     """The frames of ``bags`` (DATA: their labels are needed), one sequence per bag."""
-    index = concat_indexes([load_rosbag(b, topic=topic, labels=labels) for b in bags])
-    if not (index["label"] != "").any():
+    indexes = [load_rosbag(b, topic=topic, labels=labels) for b in bags]
+    how = ("give the rooms as a CSV of start,end,label intervals or a std_msgs/String "
+           "topic (--labels).")
+    unlabelled = [b for b, ix in zip(bags, indexes, strict=True)
+                  if len(ix) and not (ix["label"] != "").any()]
+    if len(unlabelled) == sum(len(ix) > 0 for ix in indexes):
         raise InputError(f"{path} holds no labelled frame: "
                          + (f"its bags have no {LABEL_TOPIC} topic (std_msgs/String); "
+                            if labels is None else "") + how)
+    if unlabelled:   # its frames would be a room named "" beside the others' rooms
+        more = f" (and {len(unlabelled) - 1} more)" if len(unlabelled) > 1 else ""
+        raise InputError(f"{unlabelled[0]}{more} holds no labelled frame where the other "
+                         f"bags of {path} do"
+                         + (f": it has no {LABEL_TOPIC} topic (std_msgs/String)"
                             if labels is None else "")
-                         + "give the rooms as a CSV of start,end,label intervals or a "
-                           "std_msgs/String topic (--labels).")
-    return index
+                         + f"; leave it out, or {how}")
+    return concat_indexes(indexes)
 
 
 def load_data(path, *, labs=None, parts=None, sequences=None, conditions=None, topic=None,
