@@ -93,6 +93,11 @@ def train_model(data, model_path, *, labs=None, parts=None, sequences=None, cond
     rows = np.arange(len(index))
     if max_frames is not None and len(rows) > max_frames:
         rows = rows[np.linspace(0, len(rows) - 1, max_frames).round().astype(int)]
+        lost = sorted(set(labels.tolist()) - set(labels[rows].tolist()))
+        if lost:   # before training: the filter below counts every room's transitions
+            raise InputError(f"--max-frames {max_frames} keeps no frame of the room(s) "
+                             f"{lost} ({len(index)} frames, evenly spaced): raise it, or "
+                             "leave those rooms out of the data.")
     seq = np.asarray(index["sequence_id"])[rows]
     rec.fit(tiny[rows], labels[rows], lengths=run_lengths(seq))
     if len(rows) < len(index) and head == "softmax":

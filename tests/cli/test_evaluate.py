@@ -144,6 +144,9 @@ def test_option_errors_name_the_option(model, tiny_world, tmp_path):  # noqa: F8
              "--backend torch"),
             (["train", str(tiny_world), "-o", str(tmp_path / "m.tp"), "--max-frames", "0"],
              "--max-frames"),
+            # before training, not after it (the filter counts every room's transitions)
+            (["train", str(tiny_world), "-o", str(tmp_path / "m.tp"), "--max-frames", "2"],
+             "keeps no frame of the room(s)"),
             (["reproduce", "--backend", "jax", "--out", str(tmp_path / "r")], "--backend")):
         result = runner.invoke(app, args)
         assert result.exit_code == 1, (args, result.output)
