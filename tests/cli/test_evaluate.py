@@ -177,10 +177,13 @@ def test_device_and_output_mistakes_fail_first(tiny_world, tmp_path):  # noqa: F
     cases = [("foo", "is not a torch device")]
     if not torch.cuda.is_available():  # on a GPU machine "cuda" is no mistake
         cases.append(("cuda", "no CUDA device"))
+    if not torch.backends.mps.is_available():   # a kind torch knows, absent here
+        cases.append(("mps", "cannot be used on this machine"))
     for device, what in cases:
         result = runner.invoke(app, ["train", str(tiny_world), "-o", str(tmp_path / "m.tp"),
                                      "--backend", "torch", "--device", device])
         assert result.exit_code == 1 and what in result.output, result.output
+        assert len(result.output.strip().splitlines()) == 1 and len(result.output) < 300
     result = runner.invoke(app, ["train", str(tiny_world), "-o", str(tmp_path)])
     assert result.exit_code == 1 and "it is a folder" in result.output
 

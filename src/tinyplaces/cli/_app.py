@@ -151,6 +151,13 @@ def check_device(device, backend):
     if dev.type == "cuda" and not torch.cuda.is_available():
         raise InputError(f"--device {device}: no CUDA device is available on this "
                          "machine.")
+    try:   # any other kind (mps, xpu, a CUDA index beyond the cards): one tensor there
+        torch.empty(1, device=dev)
+    except Exception as exc:  # noqa: BLE001 (torch raises RuntimeError, AssertionError...)
+        first = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
+        first = first[:157] + "..." if len(first) > 160 else first   # torch's run long
+        raise InputError(f"--device {device} cannot be used on this machine: {first}"
+                         ) from None
 
 
 def _quiet_stdout():
