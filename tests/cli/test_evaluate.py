@@ -188,6 +188,33 @@ def test_device_and_output_mistakes_fail_first(tiny_world, tmp_path):  # noqa: F
     assert result.exit_code == 1 and "it is a folder" in result.output
 
 
+def test_outputs_that_cannot_be_written_fail_first(model, tiny_world, tmp_path,  # noqa: F811
+                                                   monkeypatch):
+    from tinyplaces import sim, tasks
+    from tinyplaces.experiments import reproduce as experiments
+
+    def work(*args, **kwargs):
+        raise AssertionError("work began before the output was checked")
+
+    for module, name in ((tasks, "evaluate_model"), (experiments, "reproduce"),
+                         (sim, "simulate")):
+        monkeypatch.setattr(module, name, work)
+    afile = tmp_path / "afile"
+    afile.write_text("x")
+    for args, what in (
+            (["evaluate", str(model), str(tiny_world), "--plots", str(afile / "figs")],
+             f"{afile} is a file, not a folder"),
+            (["reproduce", "--quick", "--out", str(afile / "report")],
+             f"{afile} is a file, not a folder"),
+            (["simulate", str(tmp_path / "w"), "--quick", "--report",
+              str(tmp_path / "nowhere" / "r.json")], "does not exist"),
+            (["simulate", str(tmp_path / "w"), "--quick", "--compare-to",
+              str(tmp_path / "nowhere")], "no such folder")):
+        result = runner.invoke(app, args)
+        assert result.exit_code == 1, (args, result.output)
+        assert result.output.startswith("error:") and what in result.output, result.output
+
+
 def test_torch_backend_without_torch_fails_first(tiny_world, tmp_path, monkeypatch):  # noqa: F811
     from tinyplaces import tasks
     from tinyplaces.experiments import reproduce as experiments

@@ -7,8 +7,8 @@ from typing import Annotated
 
 import typer
 
-from tinyplaces.cli._app import command, showing_progress
-from tinyplaces.exceptions import InputError
+from tinyplaces.cli._app import check_output, command, showing_progress
+from tinyplaces.exceptions import InputError, InputNotFoundError
 
 
 def _pair(text):
@@ -55,6 +55,12 @@ def simulate_command(
 
     for kind in bags or ():
         sim_bags.check_kind(kind)
+    # before the world is built: what is read and written after it
+    if compare_to is not None and not Path(compare_to).expanduser().is_dir():
+        raise InputNotFoundError(f"--compare-to {compare_to}: no such folder (it holds the "
+                                 "real COLD places.lst files).")
+    if report is not None:
+        check_output(report, "--report", folder=False)
     t0 = time.perf_counter()
     with showing_progress():
         root = sim.simulate(out, quick=quick, labs=labs or None, sequences=sequences or None,
