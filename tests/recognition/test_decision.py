@@ -39,6 +39,11 @@ def test_decide_with_integer_classes_keeps_labels():
     assert out.tolist() == [1, "unknown", 3, "unknown", "unknown"]
 
 
+def test_threshold_scores_need_one_label_per_row():
+    with pytest.raises(ValueError, match="one label per row"):   # it broadcast before
+        threshold_scores(TRUTH[:1], PROBA, CLASSES)
+
+
 def test_threshold_scores_exact():
     acc, accept = threshold_scores(TRUTH, PROBA, CLASSES, threshold=0.55)
     # accepted: rows 0, 2, 3 -> correct 0, 2 -> 2/3

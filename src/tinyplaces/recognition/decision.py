@@ -144,6 +144,9 @@ def threshold_scores(y_true, proba, classes, threshold=DEFAULT_THRESHOLD):
     classes = np.asarray(classes)
     proba = _check_proba(proba, classes)
     y_true = np.asarray(y_true)
+    if y_true.shape != (len(proba),):   # a shorter y_true would broadcast, silently
+        raise InputError(f"y_true must hold one label per row of proba: got shape "
+                         f"{y_true.shape} for {len(proba)} rows.")
     threshold = check_threshold(threshold)
     accepted = proba.max(axis=1) >= (threshold if threshold is not None else -np.inf)
     correct = classes[proba.argmax(axis=1)] == y_true
