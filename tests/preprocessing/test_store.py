@@ -152,8 +152,15 @@ def test_layouts_and_errors(tmp_path):
         tinyfy(tmp_path / "nope", tmp_path / "s4")
     (tmp_path / "precious").mkdir()
     (tmp_path / "precious" / "thesis.tex").write_text("keep me")
-    with pytest.raises(ValueError, match="not a tiny-image store; not overwriting"):
-        tinyfy(tmp_path / "photos", tmp_path / "precious")
+    from tinyplaces.preprocessing import store as store_module
+
+    def decoded(*args, **kwargs):
+        raise AssertionError("the frames were decoded before the folder was checked")
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(store_module, "tiny_images", decoded)
+        with pytest.raises(ValueError, match="not a tiny-image store; not overwriting"):
+            tinyfy(tmp_path / "photos", tmp_path / "precious")
     assert (tmp_path / "precious" / "thesis.tex").read_text() == "keep me"
     with pytest.raises(FileNotFoundError, match="No tiny-image store"):
         open_store(tmp_path / "precious")

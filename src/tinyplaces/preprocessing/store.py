@@ -422,6 +422,9 @@ def tinyfy(data, out, *, layout="auto", fast=True, n_jobs=-1, scheduler=None,
         if (old is not None and old.provenance.get("fingerprint") == fp
                 and old.provenance.get("sha256")):
             return old
+    resolved = out.resolve()
+    if resolved.exists() and not _is_store_or_empty(resolved):   # before the decoding
+        raise _not_a_store(resolved)
     items = index.locations()
     if scheduler is None:
         images, errors = tiny_images(items, fast=fast, n_jobs=n_jobs, chunk_size=chunk_size,
