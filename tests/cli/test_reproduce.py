@@ -160,6 +160,19 @@ def test_reproduce_on_an_image_folder(small_quick):
     assert base["baselines"]["pixels_softmax"]["accuracy"] > 0.9
 
 
+def test_another_data_set_without_frames_fails_first(tmp_path, monkeypatch):
+    def work(*args, **kwargs):
+        raise AssertionError("the world was built before --other was read")
+
+    monkeypatch.setattr(run, "simulated_world", work)
+    (tmp_path / "empty").mkdir()
+    result = runner.invoke(app, ["reproduce", "--quick", "--other", str(tmp_path / "empty"),
+                                 "--out", str(tmp_path / "r")])
+    assert result.exit_code == 1 and result.output.startswith("error: --other "), \
+        result.output
+    assert len(result.output.strip().splitlines()) == 1
+
+
 def test_reproduce_errors_are_one_line(tmp_path):
     result = runner.invoke(app, ["reproduce", "--cold", str(tmp_path / "nowhere"), "--out",
                                  str(tmp_path / "r")])

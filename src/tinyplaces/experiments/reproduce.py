@@ -162,6 +162,8 @@ def reproduce(*, cold=None, folder=None, out="report", quick=False, random_state
     from tinyplaces.experiments.runs import pick_report_runs
 
     check_sources(cold, folder, out)
+    if other is not None and novelty:   # read (not decoded) now: a wrong one fails here
+        _check_other(other)
     mode = QUICK if quick else FULL
     if backend == "auto":
         import importlib.util
@@ -296,6 +298,22 @@ def reproduce(*, cold=None, folder=None, out="report", quick=False, random_state
 
         files.update(render_novelty(results["novelty"], novelty_scores, out))
     return results, files
+
+
+def _check_other(other):
+    """The frames of ``other`` indexed, not decoded (a tiny-image store opened), so that
+    a path that holds none fails before the protocol, not after it."""
+    from tinyplaces.datasets.inputs import load_data
+    from tinyplaces.preprocessing.store import open_store
+
+    path = Path(other).expanduser()
+    if (path / "provenance.json").is_file():
+        open_store(path)
+        return
+    try:
+        load_data(path)
+    except InputError as exc:
+        raise InputError(f"--other {other}: {exc}") from None
 
 
 def _novelty(recognizer, tiny, labels, cells, index, other, cache, **kw):
