@@ -96,6 +96,29 @@ def test_manifest(tmp_path):
     assert load_manifest(tmp_path / "plain.csv").lengths().tolist() == [1, 1]
 
 
+def test_manifest_labels_folded_into_one_room_are_named(tmp_path):
+    import warnings
+
+    (tmp_path / "img").mkdir()
+    for n in "abcd":
+        (tmp_path / "img" / f"{n}.jpg").write_bytes(b"")
+    (tmp_path / "m.csv").write_text("path,label\nimg/a.jpg,kitchen\nimg/b.jpg,office1\n"
+                                    "img/c.jpg,office2\nimg/d.jpg,kitchen\n")
+    with pytest.warns(UserWarning, match=r"'office1', 'office2' -> 'office'.*'category'"):
+        idx = load_manifest(tmp_path / "m.csv")
+    assert sorted(set(idx["category"].tolist())) == ["kitchen", "office"]   # as documented
+    # COLD's own labels fold by design, and a category column names the rooms: quiet
+    (tmp_path / "cold.csv").write_text("path,label\nimg/a.jpg,2PO1-A\nimg/b.jpg,2PO2-A\n"
+                                       "img/c.jpg,CR-B\n")
+    (tmp_path / "named.csv").write_text("path,label,category\nimg/a.jpg,office1,office1\n"
+                                        "img/b.jpg,office2,office2\n")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert set(load_manifest(tmp_path / "cold.csv")["category"]) == {"2PO", "CR"}
+        assert set(load_manifest(tmp_path / "named.csv")["category"]) == {"office1",
+                                                                          "office2"}
+
+
 def test_manifest_listing_a_frame_twice(tmp_path):
     (tmp_path / "img").mkdir()
     for n in ["a", "b"]:

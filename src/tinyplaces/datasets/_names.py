@@ -80,6 +80,29 @@ def room_category(label):
                     dtype=np.str_).reshape(labels.shape)
 
 
+_COLD_LIKE = re.compile(r"^[0-9A-Z]+(?:-[AB])?$")   # 2PO1-A, CR, LAB: upper case
+
+
+def warn_merged_labels(labels, categories, where):
+    """Warn, naming them, where :func:`room_category` read distinct labels as one room
+    and they do not look like COLD's (upper case, e.g. ``2PO1-A`` and ``2PO2-A`` are both
+    the room ``2PO`` by design); a user's ``office1`` and ``office2`` became ``office``."""
+    groups = {}
+    for label, category in set(zip(labels, categories, strict=True)):
+        groups.setdefault(category, set()).add(label)
+    merged = sorted((c, sorted(ls)) for c, ls in groups.items()
+                    if len(ls) > 1 and not all(_COLD_LIKE.match(v) for v in ls))
+    if merged:
+        import warnings
+
+        shown = "; ".join(f"{', '.join(map(repr, ls))} -> {c!r}" for c, ls in merged[:3])
+        more = f" (and {len(merged) - 3} more)" if len(merged) > 3 else ""
+        warnings.warn(f"{where}: distinct labels read as one room by COLD's rule (the "
+                      f"-A/-B part and trailing digits dropped): {shown}{more}. Give a "
+                      "'category' column to name the rooms yourself.", UserWarning,
+                      stacklevel=3)
+
+
 def parse_frame_name(name):
     """Parse a COLD or IDOL2 frame file name.
 

@@ -14,7 +14,12 @@ from pathlib import Path
 import numpy as np
 
 from tinyplaces.datasets._index import COLUMNS, FrameIndex
-from tinyplaces.datasets._names import CONDITION_NAME, parse_frame_name, room_category
+from tinyplaces.datasets._names import (
+    CONDITION_NAME,
+    parse_frame_name,
+    room_category,
+    warn_merged_labels,
+)
 from tinyplaces.datasets._sources import dangling_link, warn_skipped
 from tinyplaces.exceptions import InputError, InputNotFoundError
 
@@ -308,4 +313,7 @@ def load_manifest(csv_path):
     ts = np.where(np.isnan(ts), np.inf, ts)
     order = sorted(range(len(rows)), key=lambda i: (first[rows[i]["sequence_id"]], ts[i]))
     warn_skipped(skipped)
+    if "category" not in header:   # the rooms read from the labels by COLD's rule
+        warn_merged_labels([r["label"] for r in rows], [r["category"] for r in rows],
+                           f"The manifest {csv_path}")
     return _from_rows([rows[i] for i in order], skipped)

@@ -32,7 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from tinyplaces.datasets._index import FrameIndex
-from tinyplaces.datasets._names import room_category
+from tinyplaces.datasets._names import room_category, warn_merged_labels
 from tinyplaces.datasets._sources import warn_skipped
 from tinyplaces.datasets.rosimage import (
     COMPRESSED_TYPE,
@@ -453,11 +453,13 @@ def load_rosbag(path, topic=None, labels=None, *, max_gap=None):
         skipped += [{"source": source, "member": members[i], "timestamp": float(stamps[i]),
                      "reason": no_label} for i in np.flatnonzero(~keep)]
     keep_i = np.flatnonzero(keep)
+    category = room_category(label_of[keep_i]) if len(keep_i) else np.array([], np.str_)
+    warn_merged_labels(label_of[keep_i].tolist(), category.tolist(), f"The bag {source}")
     index = FrameIndex({
         "source": [source] * len(keep_i),
         "member": [members[i] for i in keep_i],
         "label": label_of[keep_i],
-        "category": room_category(label_of[keep_i]) if len(keep_i) else [],
+        "category": category,
         "sequence": [sequence[i] for i in keep_i],
         "sequence_id": [sequence_id[i] for i in keep_i],
         "timestamp": stamps[keep_i],
