@@ -41,6 +41,11 @@ def test_evaluate_json_is_strict_when_nothing_is_accepted(model, tiny_world):  #
     text = runner.invoke(app, ["evaluate", str(model), str(tiny_world), "--threshold",
                                "1.0"]).output
     assert "threshold: not measured (no frame accepted)" in text and "nan" not in text
+    # the data's rooms are all the model's: nothing to measure for unknown rooms, and
+    # the reason is that, not the threshold
+    assert out["novel_unknown_rooms"] is None
+    assert ("novel_unknown_rooms: not measured (no frame of a room the model does not "
+            "know)") in text
 
 
 def test_evaluate_selects_runs(model, tiny_world):  # noqa: F811

@@ -64,5 +64,11 @@ def evaluate(
         elif isinstance(value, list):
             shown = ("; " if key == "plots_notes" else ", ").join(map(str, value)) or "none"
         else:
-            shown = "not measured (no frame accepted)" if value is None else value
+            shown = f"not measured ({_UNMEASURED.get(key, 'no frame accepted')})" \
+                if value is None else value
         typer.echo(f"{key}: {shown}")
+
+
+# why a rate is None, where it is not that the threshold accepted no frame
+_UNMEASURED = {"novel_unknown_rooms": "no frame of a room the model does not know",
+               "false_novel": "no frame of a room the model knows"}
