@@ -24,8 +24,29 @@ import socket
 import threading
 from pathlib import Path
 
-__all__ = ["interrupts_held", "remove_leftovers", "replace_folder", "temporary_sibling",
-           "write_bytes"]
+__all__ = ["check_output", "interrupts_held", "remove_leftovers", "replace_folder",
+           "temporary_sibling", "write_bytes"]
+
+
+def check_output(path, option, *, folder, needs="it needs"):
+    """Fail at once, in one line, where an output cannot be written (not after the work
+    that makes it): a folder output (made if missing) that is a file ("<option> <path> is
+    a file; <needs> a folder.") or lies under one; a file output that is a folder or
+    whose folder does not exist."""
+    from tinyplaces.exceptions import InputError, InputNotFoundError
+
+    p = Path(path).expanduser()
+    if folder and p.exists() and not p.is_dir():
+        raise InputError(f"{option} {path} is a file; {needs} a folder.")
+    if not folder and p.is_dir():
+        raise InputError(f"{option} {path} is a folder; give a file name.")
+    if not folder and not p.parent.is_dir():
+        raise InputNotFoundError(f"{option} {path}: the folder {p.parent} does not exist.")
+    above = p.parent
+    while not above.exists() and above != above.parent:
+        above = above.parent
+    if not above.is_dir():
+        raise InputError(f"{option} {path}: {above} is a file, not a folder.")
 
 _KINDS = ("tmp", "old")
 _HOST = socket.gethostname().replace("/", "_") or "host"

@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+from tinyplaces._atomic import check_output
 from tinyplaces.datasets import load_inputs, run_lengths
 from tinyplaces.exceptions import InputError, InputNotFoundError
 from tinyplaces.preprocessing.cache import load_tiny
@@ -148,8 +149,7 @@ def evaluate_model(model_path, data, *, threshold=None, labs=None, parts=None,
         if rec.head == "svm":
             raise InputError(f"{model_path} has an SVM head, which gives no probabilities "
                              "to plot: --plots needs a softmax model.")
-        if Path(plots).expanduser().exists() and not Path(plots).expanduser().is_dir():
-            raise InputError(f"--plots {plots} is a file; the figures need a folder.")
+        check_output(plots, "--plots", folder=True, needs="the figures need")
     threshold = rec.threshold if threshold is None else threshold
     path = Path(data).expanduser()
     if (path / "train").is_dir() and (path / "eval").is_dir():

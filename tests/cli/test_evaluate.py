@@ -201,7 +201,8 @@ def test_outputs_that_cannot_be_written_fail_first(model, tiny_world, tmp_path, 
     def work(*args, **kwargs):
         raise AssertionError("work began before the output was checked")
 
-    for module, name in ((tasks, "evaluate_model"), (experiments, "reproduce"),
+    # the decoding, the world, the simulation: the first work of each command
+    for module, name in ((tasks, "load_tiny"), (experiments, "simulated_world"),
                          (sim, "simulate")):
         monkeypatch.setattr(module, name, work)
     afile = tmp_path / "afile"

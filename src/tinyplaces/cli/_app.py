@@ -127,27 +127,6 @@ def _warn_one_line(message, category, filename, lineno, file=None, line=None):
     typer.echo(f"warning: {' '.join(str(message).split())}", err=True)
 
 
-def check_output(path, option, *, folder, needs="it needs"):
-    """Fail at once, in one line, where an output cannot be written (not after the work
-    that makes it): a folder output (made if missing) that is a file or lies under one
-    ("<option> <path> is a file; <needs> a folder."); a file output that is a folder or
-    whose folder does not exist."""
-    from tinyplaces.exceptions import InputNotFoundError
-
-    p = Path(path).expanduser()
-    if folder and p.exists() and not p.is_dir():
-        raise InputError(f"{option} {path} is a file; {needs} a folder.")
-    if not folder and p.is_dir():
-        raise InputError(f"{option} {path} is a folder; give a file name.")
-    if not folder and not p.parent.is_dir():
-        raise InputNotFoundError(f"{option} {path}: the folder {p.parent} does not exist.")
-    above = p.parent
-    while not above.exists() and above != above.parent:
-        above = above.parent
-    if not above.is_dir():
-        raise InputError(f"{option} {path}: {above} is a file, not a folder.")
-
-
 def check_device(device, backend):
     """Fail at once, in one line, on a backend or torch device that cannot be used here
     (not after the frames are decoded): ``--backend torch`` and a device other than the

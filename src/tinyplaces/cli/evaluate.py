@@ -14,7 +14,6 @@ from tinyplaces.cli._app import (
     PartOption,
     SequenceOption,
     TopicOption,
-    check_output,
     cold_selection,
     command,
     showing_progress,
@@ -49,8 +48,6 @@ def evaluate(
     """
     from tinyplaces.tasks import evaluate_model
 
-    if plots is not None:
-        check_output(plots, "--plots", folder=True, needs="the figures need")
     with showing_progress(enabled=plots is not None):  # drawing takes seconds a run
         out = evaluate_model(model, data, threshold=threshold, topic=topic, labels=labels,
                              plots=plots, max_runs=max_runs,

@@ -7,7 +7,7 @@ from typing import Annotated
 import typer
 
 from tinyplaces._format import pct
-from tinyplaces.cli._app import check_device, check_output, command, showing_progress
+from tinyplaces.cli._app import check_device, command, showing_progress
 from tinyplaces.exceptions import InputError
 
 _pct = functools.partial(pct, unit="%", missing="n/a")
@@ -51,7 +51,6 @@ def reproduce(
         raise InputError(f"--backend must be auto, numpy or torch; got {backend!r}.")
     check_device(device, backend)
     check_sources(cold, folder, out)  # a wrong path fails before any progress is shown
-    check_output(out, "--out", folder=True)
     if other is not None and not other.expanduser().exists():
         raise InputError(f"--other {other}: the path does not exist.")
     # on a terminal a bar per stage; in a log one line per stage with its time

@@ -7,7 +7,8 @@ from typing import Annotated
 
 import typer
 
-from tinyplaces.cli._app import check_output, command, showing_progress
+from tinyplaces._atomic import check_output
+from tinyplaces.cli._app import command, showing_progress
 from tinyplaces.exceptions import InputError, InputNotFoundError
 
 

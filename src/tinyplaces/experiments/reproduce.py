@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
+from tinyplaces._atomic import check_output
 from tinyplaces._progress import report
 from tinyplaces.exceptions import InputError, InputNotFoundError
 from tinyplaces.preprocessing._provenance import fingerprint, versions
@@ -88,9 +89,8 @@ def _samples(index, tiny, labels):
 
 def check_sources(cold=None, folder=None, out=None):
     """Fail early, with one clear message, on a data or report path that cannot work."""
-    if out is not None and Path(out).expanduser().exists() and \
-            not Path(out).expanduser().is_dir():
-        raise InputError(f"--out {out} is a file; the report needs a folder.")
+    if out is not None:
+        check_output(out, "--out", folder=True, needs="the report needs")
     if cold is not None and folder is not None:
         raise InputError("give either --cold or --folder, not both.")
     if cold is not None and not Path(cold).expanduser().exists():

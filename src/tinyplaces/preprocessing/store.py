@@ -230,6 +230,14 @@ def _is_store_or_empty(folder):
     return "provenance.json" in names or names <= {"provenance.json", *_DATA_FILES}
 
 
+def _writable_store_folder(out):
+    """``out`` resolved, unless it is a folder of other files (never overwritten)."""
+    out = Path(out).expanduser().resolve()
+    if out.exists() and not _is_store_or_empty(out):
+        raise _not_a_store(out)
+    return out
+
+
 def _not_a_store(out):
     return InputError(f"{out} exists and is not a tiny-image store; not overwriting it. "
                       "Choose a new or empty folder.")
@@ -241,9 +249,7 @@ def _write_store(store, out):
     Ctrl-C is acted on between files, after the temporary folder is removed; what a
     killed writer left is removed by the next write. Returns the provenance written
     (the store's, with the data files' SHA-256 digests)."""
-    out = out.expanduser().resolve()
-    if out.exists() and not _is_store_or_empty(out):
-        raise _not_a_store(out)
+    out = _writable_store_folder(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     remove_leftovers(out)
     with interrupts_held() as held:
@@ -422,9 +428,7 @@ def tinyfy(data, out, *, layout="auto", fast=True, n_jobs=-1, scheduler=None,
         if (old is not None and old.provenance.get("fingerprint") == fp
                 and old.provenance.get("sha256")):
             return old
-    resolved = out.resolve()
-    if resolved.exists() and not _is_store_or_empty(resolved):   # before the decoding
-        raise _not_a_store(resolved)
+    _writable_store_folder(out)   # before the decoding (and again as it is written)
     items = index.locations()
     if scheduler is None:
         images, errors = tiny_images(items, fast=fast, n_jobs=n_jobs, chunk_size=chunk_size,
