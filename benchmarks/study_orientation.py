@@ -262,19 +262,21 @@ def rff(P, kind="h1", n_features=1000, gamma=None, C=0.1, seed=0, **kw):
 
 # What the rows named "OrientationMLP ..." were measured with: the network before the
 # sixth session (no shifted copies of its own, 300 iterations); a candidate overrides them.
-_BEFORE = {"max_shift": 0, "max_iter": 300, "hidden": 32}
+# (one strip of the whole frame until the ninth session)
+_BEFORE = {"max_shift": 0, "max_iter": 300, "hidden": 32, "strip_width": 32}
 
 
 def library(P, seed=0, augment=(), **kw):
     """The library's OrientationMLP as it was before the sixth session (``_BEFORE``, its
     defaults otherwise) but ``kw``; ``"OrientationMLP defaults"``: the sixth session's
     defaults (32 units, shifted copies, 150 iterations), ``"defaults 64 hidden 75 it"``:
-    the seventh's, as PlaceRecognizer(random_state=seed) fits it now. Fitted by the
-    library's optimizer of the day (SciPy's L-BFGS-B until the seventh session, then
-    ``recognition._lbfgs``). ``augment`` adds upright copies of the
-    training frames: ``"mirror"`` their mirror images (left to right: still upright),
-    ``"shift"`` copies of the frames (and mirrors) shifted by up to 2 pixels each way;
-    ``"shifted"`` replaces each frame by such a copy (as many frames as before)."""
+    the seventh's (one strip of the whole frame; the ninth session's strips: the rows
+    ``"library strips ..."``). Fitted by the library's optimizer of the day (SciPy's
+    L-BFGS-B until the seventh session, then ``recognition._lbfgs``). ``augment`` adds
+    upright copies of the training frames: ``"mirror"`` their mirror images (left to
+    right: still upright), ``"shift"`` copies of the frames (and mirrors) shifted by up
+    to 2 pixels each way; ``"shifted"`` replaces each frame by such a copy (as many
+    frames as before)."""
     from tinyplaces.preprocessing import mirror_images
     from tinyplaces.recognition.finetune import shifted_frames
     from tinyplaces.recognition.novelty import OrientationMLP
@@ -298,6 +300,83 @@ def ensemble(P, seeds=(0, 1, 2), **kw):
     nets = [OrientationMLP(random_state=s, **{**_BEFORE, **kw}).fit(P["T_fit"])
             for s in seeds]
     return lambda key: np.mean([n.decision_function(P[f"T_{key}"]) for n in nets], axis=0)
+
+
+def _strip_patches(X, width, stride):
+    """Full-height strips of the standardised frames ``X`` (n, 768): ``width`` columns
+    every ``stride`` columns, (n, J, 24 * width) float32. The positions are symmetric
+    (``stride`` divides ``32 - width``), so the strips of a rotated frame are the
+    rotated strips of the frame in reverse order."""
+    from numpy.lib.stride_tricks import sliding_window_view
+
+    if (32 - width) % stride:
+        raise ValueError("stride must divide 32 - width")
+    T = np.asarray(X, np.float32).reshape(-1, 24, 32)
+    S = sliding_window_view(T, width, axis=2)[:, :, ::stride, :]   # (n, 24, J, w)
+    return np.ascontiguousarray(S.transpose(0, 2, 1, 3)).reshape(len(T), -1, 24 * width)
+
+def _unpack(t, k, d):
+    return t[:k * d].reshape(k, d), t[k * d:k * (d + 1)], t[-k:]
+
+
+def _strips_loss(t, X2, n, J, k, alpha):
+    """The strips network's loss and gradient; ``X2`` the strips (n J, d) float32."""
+    d = X2.shape[1]
+    W, b, a = _unpack(t, k, d)
+    Z = X2 @ np.concatenate([W, W[:, ::-1]]).T.astype(np.float32)   # (nJ, 2k)
+    AB = np.tanh(Z + np.r_[b, b].astype(np.float32))
+    D = (AB[:, :k] - AB[:, k:]).reshape(n, J, k).sum(1).astype(np.float64)
+    s = D @ a
+    L = np.logaddexp(0, s).mean() + alpha * (np.vdot(W, W) + a @ a)
+    g = expit(s) / n
+    G = (np.repeat(g.astype(np.float32), J)[:, None]
+         * np.r_[a, -a].astype(np.float32)) * (1 - AB * AB)       # (nJ, 2k)
+    Pg = (G.T @ X2).astype(np.float64)
+    gW = Pg[:k] + Pg[k:, ::-1] + 2 * alpha * W
+    gb = G.sum(0, dtype=np.float64)
+    ga = D.T @ g + 2 * alpha * a
+    return L, np.concatenate([gW.ravel(), gb[:k] + gb[k:], ga])
+
+
+def strips(P, width=4, stride=2, hidden=32, alpha=1e-4, max_iter=150, seed=0,
+           max_shift=2, plus_mlp=False, **kw):
+    """A network shared along the image's width: f(x) = sum_j a . tanh(W x_j + b), x_j
+    the j-th full-height strip of the standardised frame, s = f(x) - f(rot x) (exactly
+    antisymmetric: the strips of rot x are the rotated strips of x). Where the cue to
+    "up" (ceiling, floor, the walls' horizon) sits left or right in a frame does not
+    matter to it, so places the network never saw at one offset are scored as at
+    another; the global network learns each position apart. The training frames and a
+    shifted copy of each (as ``OrientationMLP``), L2 ``alpha`` on W and a, the library's
+    L-BFGS. ``plus_mlp``: the sum with the library's network (both fitted apart)."""
+    from tinyplaces.recognition._lbfgs import minimize_lbfgs
+    from tinyplaces.recognition.finetune import shifted_frames
+    from tinyplaces.recognition.novelty import OrientationMLP
+
+    T = P["T_fit"]
+    rng = np.random.default_rng(seed)
+    T = np.concatenate([T, shifted_frames(T, rng, max_shift)]) if max_shift else T
+    Xp = _strip_patches(_standardised(T), width, stride)            # (n, J, d)
+    n, J, d = Xp.shape
+    X2 = Xp.reshape(n * J, d)
+    k = hidden
+    theta0 = np.r_[rng.standard_normal(k * d) / np.sqrt(d), np.zeros(k),
+                   rng.standard_normal(k) / np.sqrt(k * J)]
+
+    x, _, _ = minimize_lbfgs(lambda t: _strips_loss(t, X2, n, J, k, alpha), theta0,
+                             max_iter=max_iter)
+    W, b, a = _unpack(x, k, d)
+    W2 = np.concatenate([W, W[:, ::-1]]).T.astype(np.float32)
+    bb, aa = np.r_[b, b].astype(np.float32), np.r_[a, -a]
+    net = None
+    if plus_mlp:
+        net = OrientationMLP(random_state=seed).fit(P["T_fit"])
+
+    def score(key):
+        Xq = _strip_patches(_standardised(P[f"T_{key}"]), width, stride)
+        m = len(Xq)
+        s = np.tanh(Xq.reshape(m * J, d) @ W2 + bb).reshape(m, J, 2 * k).sum(1) @ aa
+        return s + (net.decision_function(P[f"T_{key}"]) if net is not None else 0)
+    return score
 
 
 CANDIDATES = {
@@ -333,6 +412,31 @@ CANDIDATES = {
     "defaults shift 1": (library, {"max_shift": 1, "max_iter": 150}),
     "defaults shift 4": (library, {"max_shift": 4, "max_iter": 150}),
     "defaults ensemble of 3": (ensemble, {"max_shift": 2, "max_iter": 150}),
+    # ninth session: a network shared along the width (strips)
+    "strips 4/2 32": (strips, {}),
+    "strips 4/2 64": (strips, {"hidden": 64}),
+    "strips 8/4 32": (strips, {"width": 8, "stride": 4}),
+    "strips 8/4 64": (strips, {"width": 8, "stride": 4, "hidden": 64}),
+    "strips 2/2 32": (strips, {"width": 2, "stride": 2}),
+    "strips 4/2 32 + MLP": (strips, {"plus_mlp": True}),
+    "strips 8/4 32 alpha 1e-3": (strips, {"width": 8, "stride": 4, "alpha": 1e-3}),
+    "strips 4/2 32 300 it": (strips, {"max_iter": 300}),
+    "strips 16/8 32": (strips, {"width": 16, "stride": 8}),
+    "strips 8/2 32": (strips, {"width": 8, "stride": 2}),
+    "strips 8/4 16": (strips, {"width": 8, "stride": 4, "hidden": 16}),
+    "strips 8/4 32 75 it": (strips, {"width": 8, "stride": 4, "max_iter": 75}),
+    "strips 8/4 32 no shift": (strips, {"width": 8, "stride": 4, "max_shift": 0}),
+    # the library's OrientationMLP with its strips (ninth session)
+    "library strips 8/4 64 75 it": (library, {"max_shift": 2, "max_iter": 75, "hidden": 64,
+                                              "strip_width": 8, "strip_stride": 4}),
+    "library strips 8/4 32 75 it": (library, {"max_shift": 2, "max_iter": 75, "hidden": 32,
+                                              "strip_width": 8, "strip_stride": 4}),
+    "library strips 8/4 32 150 it": (library, {"max_shift": 2, "max_iter": 150,
+                                               "hidden": 32, "strip_width": 8,
+                                               "strip_stride": 4}),
+    "library strips 8/4 64 150 it": (library, {"max_shift": 2, "max_iter": 150,
+                                               "hidden": 64, "strip_width": 8,
+                                               "strip_stride": 4}),
     "present": (present, {}),
     "linear h1 C=0.1": (linear, {}),
     "siamese h1 16": (siamese, {"hidden": 16}),

@@ -283,20 +283,30 @@ def upright_frames(n, seed=0):
 
 
 def _by_hand(net, T):
-    """s(t) = a . tanh(W x + b) - a . tanh(W x' + b), x the standardised frame."""
+    """s(t) = sum_j a . tanh(W x_j + b) - sum_j a . tanh(W x_j' + b), x the standardised
+    frame, x_j its j-th strip of ``strip_width`` columns (every ``strip_stride``), x'
+    the frame rotated: every strip cut out and each unit summed one by one."""
     T = np.asarray(T, dtype=np.float64).reshape(len(T), 24, 32)
     x = (T - T.mean(axis=(1, 2), keepdims=True)) / T.std(axis=(1, 2), keepdims=True)
     x_rot = x[:, ::-1, ::-1]
     W, b, a = net.coef_hidden_, net.intercept_hidden_, net.coef_output_
-    return np.array([a @ np.tanh(W @ u.ravel() + b) - a @ np.tanh(W @ r.ravel() + b)
-                     for u, r in zip(x, x_rot, strict=True)])
+    w = W.shape[1] // 24
+    starts = range(0, 32 - w + 1, net.strip_stride if w < 32 else 1)
+
+    def f(u):
+        return sum(a[i] * np.tanh(W[i] @ u[:, c:c + w].ravel() + b[i])
+                   for c in starts for i in range(len(a)))
+    return np.array([f(u) - f(r) for u, r in zip(x, x_rot, strict=True)])
 
 
-def test_orientation_network_scores_by_its_formula_and_is_antisymmetric():
+@pytest.mark.parametrize("strips", [{}, {"strip_width": 32}, {"strip_width": 4,
+                                                              "strip_stride": 2}])
+def test_orientation_network_scores_by_its_formula_and_is_antisymmetric(strips):
     from sklearn.metrics import roc_auc_score
 
     X = upright_frames(300, seed=1)
-    net = OrientationMLP(hidden=8, random_state=0).fit(X[:200])
+    net = OrientationMLP(hidden=8, random_state=0, **strips).fit(X[:200])
+    assert net.coef_hidden_.shape == (8, 24 * strips.get("strip_width", 8))
     new, turned = X[200:], X[200:, ::-1, ::-1]
     np.testing.assert_allclose(net.decision_function(new), _by_hand(net, new), rtol=1e-9,
                                atol=1e-9)
@@ -312,32 +322,50 @@ def test_orientation_network_scores_by_its_formula_and_is_antisymmetric():
     np.testing.assert_allclose(net.decision_function(0.2 + 0.5 * new), s_new, atol=1e-6)
 
 
-def test_orientation_gradient_is_the_derivative_of_its_loss():
+def _loss_by_hand(theta, A, k, w, stride, alpha):
+    """The penalised logistic loss of the strips network, each strip cut out by hand."""
+    d = 24 * w
+    W, b, a = theta[:k * d].reshape(k, d), theta[k * d:k * (d + 1)], theta[-k:]
+    x = A.astype(np.float64).reshape(len(A), 24, 32)
+    s = 0
+    for c in range(0, 32 - w + 1, stride):
+        up = x[:, :, c:c + w].reshape(len(x), -1)
+        turned = x[:, ::-1, ::-1][:, :, c:c + w].reshape(len(x), -1)
+        s = s + (np.tanh(up @ W.T + b) - np.tanh(turned @ W.T + b)) @ a
+    return np.mean(np.log1p(np.exp(s))) + alpha * (np.sum(W ** 2) + np.sum(a ** 2))
+
+
+@pytest.mark.parametrize("w, stride", [(32, 1), (8, 4), (6, 2)])
+def test_orientation_gradient_is_the_derivative_of_its_loss(w, stride):
+    from tinyplaces.recognition.novelty import _n_strips, _strips
+
     X = upright_frames(40, seed=2)
-    net = OrientationMLP(hidden=3, alpha=0.01)
+    net = OrientationMLP(hidden=3, alpha=0.01, strip_width=w, strip_stride=stride)
     A = _standardised(X.reshape(40, -1)).astype(np.float32)
-    B = A[:, ::-1].astype(np.float64)                        # the rotated frames
-    theta = np.random.default_rng(0).standard_normal(3 * 768 + 6) * 0.05
-    L, g = net._loss(theta, A)
-    W, b, a = theta[:3 * 768].reshape(3, 768), theta[3 * 768:3 * 769], theta[-3:]
-    s = (np.tanh(A.astype(np.float64) @ W.T + b) - np.tanh(B @ W.T + b)) @ a
-    assert L == pytest.approx(np.mean(np.log1p(np.exp(s))) + 0.01 * (np.sum(W**2)
-                                                                       + np.sum(a**2)),
+    S, J = _strips(A, w, stride), _n_strips(w, stride)
+    d = 24 * w
+    theta = np.random.default_rng(0).standard_normal(3 * d + 6) * 0.05
+    L, g = net._loss(theta, S, J)
+    assert L == pytest.approx(_loss_by_hand(theta, A, 3, w, stride, 0.01),
                               rel=1e-6)                   # float32 products
-    for i in (0, 500, 3 * 768 + 1, 3 * 768 + 4):         # a weight, a bias, an output
+    for i in (0, d + 7, 3 * d + 1, 3 * d + 4):            # weights, a bias, an output
         e = np.zeros_like(theta)
         e[i] = 1e-3
-        fd = (net._loss(theta + e, A)[0] - net._loss(theta - e, A)[0]) / 2e-3
+        fd = (net._loss(theta + e, S, J)[0] - net._loss(theta - e, S, J)[0]) / 2e-3
         assert g[i] == pytest.approx(fd, rel=1e-3, abs=1e-6)
 
 
 def test_orientation_fit_is_a_minimum_of_its_loss():
+    from tinyplaces.recognition.novelty import _n_strips, _strips
+
     X = upright_frames(60, seed=3)
     net = OrientationMLP(hidden=4, alpha=0.01, max_iter=2000, max_shift=0,
                          random_state=0).fit(X)
     theta = np.concatenate([net.coef_hidden_.ravel(), net.intercept_hidden_,
                             net.coef_output_])
-    L, g = net._loss(theta, _standardised(X.reshape(60, -1)).astype(np.float32))
+    A = _standardised(X.reshape(60, -1)).astype(np.float32)
+    L, g = net._loss(theta, _strips(A, net.strip_width, net.strip_stride),
+                     _n_strips(net.strip_width, net.strip_stride))
     assert net.loss_ == pytest.approx(L)
     assert np.abs(g).max() < 1e-3
     assert L < np.log(2)                       # better than telling nothing (s = 0)
@@ -354,7 +382,7 @@ def test_orientation_fit_with_shifts_is_the_fit_on_the_frames_and_shifted_copies
     net = OrientationMLP(hidden=3, max_iter=50, random_state=0).fit(X)
     assert net.max_shift == 2
     rs = np.random.RandomState(0)
-    rs.standard_normal(3 * 768 + 3)                        # the start: W, then a
+    rs.standard_normal(3 * 24 * net.strip_width + 3)       # the start: W, then a
     copies = shifted_frames(X, np.random.default_rng(rs.randint(np.iinfo(np.int32).max)), 2)
     assert not np.array_equal(copies, X)
     ref = OrientationMLP(hidden=3, max_iter=50, max_shift=0, random_state=0).fit(
@@ -394,6 +422,22 @@ def test_orientation_weights_of_an_older_model_score_the_linear_read_out():
 def test_orientation_network_refuses_bad_settings():
     with pytest.raises(ValueError, match="hidden"):
         OrientationMLP(hidden=0).fit(upright_frames(5))
+    with pytest.raises(ValueError, match="strip_width"):
+        OrientationMLP(strip_width=33).fit(upright_frames(5))
+    # strips that do not end at the right edge: a rotated frame's would be others
+    with pytest.raises(InputError, match="strip_stride=5 must divide 32 - strip_width = 24"):
+        OrientationMLP(strip_width=8, strip_stride=5).fit(upright_frames(5))
+
+
+def test_a_network_of_one_whole_strip_scores_whatever_its_stride():
+    """A network saved before the strips (weights 768 wide, loaded with today's default
+    ``strip_stride``) scores as it was fitted: the width is read from its weights."""
+    X = upright_frames(80, seed=7)
+    net = OrientationMLP(hidden=5, strip_width=32, random_state=0).fit(X[:60])
+    want = net.decision_function(X[60:])
+    net.set_params(strip_width=8, strip_stride=4)       # what a loaded old model reports
+    del net._both
+    np.testing.assert_array_equal(net.decision_function(X[60:]), want)
 
 
 def test_detector_of_fewer_statistics_scores_the_first_ones():

@@ -301,7 +301,12 @@ def test_upside_down_frames_are_novel_by_their_orientation(lit):
     k = list(STATISTICS).index("orientation")
     np.testing.assert_allclose(S[:, k], -rec._novelty_statistics(new)[:, k], atol=1e-9)
     np.testing.assert_allclose(S[:, k], rec.novelty_orientation_.decision_function(turned))
-    assert (rec.novelty_.explain(S) == "orientation").mean() > 0.9   # caught by it
+    # caught by it: its own scaled value is past the cut (whatever else also is; on these
+    # plain frames the free energy of a turned frame is as far out)
+    z = rec.novelty_._z(S)[:, k]
+    assert (z > rec.novelty_threshold_).mean() >= 0.99
+    assert (rec.novelty_._z(rec._novelty_statistics(new))[:, k]
+            <= rec.novelty_threshold_).mean() >= 0.95
 
 
 def test_orientation_network_is_saved_and_an_older_linear_one_still_scores(lit, tmp_path):

@@ -84,6 +84,7 @@ out-of-distribution samples and adversarial attacks", NeurIPS 2018
 out-of-distribution detection", NeurIPS 2020 (:func:`energy_score`).
 """
 
+import functools
 from numbers import Integral, Real
 
 import numpy as np
@@ -103,7 +104,8 @@ from tinyplaces.exceptions import InputError
 from tinyplaces.recognition._lbfgs import minimize_lbfgs
 
 __all__ = ["DEFAULT_QUANTILE", "MODEL_STATISTICS", "NEIGHBOUR_BANK", "ORIENTATION_ALPHA",
-           "ORIENTATION_HIDDEN", "STATISTICS", "ClassMahalanobis", "CodeNeighbours",
+           "ORIENTATION_HIDDEN", "ORIENTATION_STRIP_STRIDE", "ORIENTATION_STRIP_WIDTH",
+           "STATISTICS", "ClassMahalanobis", "CodeNeighbours",
            "NoveltyDetector", "OrientationMLP", "energy_score", "layer_codes",
            "novelty_statistics", "rotated_frames", "top_codes"]
 
@@ -145,8 +147,9 @@ _MIN_SCALE = {"clipped": 0.05}
 
 # Hidden units and L2 penalty of the orientation network (OrientationMLP); chosen on the
 # development worlds (see DEVELOPERS.md): 32 units in the third session (seed 1), 64 in
-# the seventh (seeds 1 / 2 / 3, with the shifted copies and at the iterations below).
-ORIENTATION_HIDDEN = 64
+# the seventh (seeds 1 / 2 / 3, with the shifted copies and at the iterations below), 32
+# again in the ninth, with the strips below.
+ORIENTATION_HIDDEN = 32
 ORIENTATION_ALPHA = 1e-4
 # Its training frames joined by copies shifted by up to this many pixels each way, and its
 # L-BFGS iterations at most; chosen on the development worlds (benchmarks/
@@ -157,7 +160,15 @@ ORIENTATION_ALPHA = 1e-4
 # 150 99.2 / 98.9 / 95.3 % (twice the fit), 64 at 75 99.2 / 98.9 / 94.3 % (the fit of 32
 # at 150, taken); the false-novel rate within 0.3 point.
 ORIENTATION_SHIFT = 2
-ORIENTATION_MAX_ITER = 75
+ORIENTATION_MAX_ITER = 150
+# Its strips: 8 columns every 4 (7 strips of 24 x 8); chosen on the development worlds in
+# the ninth session, with the units and iterations above by the held-out pair log-loss
+# (benchmarks/study_orientation.py, DEVELOPERS.md): upside-down frames answered novel or
+# unknown 99.2 / 98.7 / 94.6 % with one strip of the whole frame (64 units, 75
+# iterations; seeds 1 / 2 / 3), 99.6 / 99.5 / 99.9 % with these strips (32 units, 150
+# iterations), the false-novel rate within 1 point (2.34 / 2.60 / 1.87 %).
+ORIENTATION_STRIP_WIDTH = 8
+ORIENTATION_STRIP_STRIDE = 4
 
 # Codes in the neighbour statistic's bank (CodeNeighbours): at most this many of the
 # alphabet's frames, evenly spaced; chosen on the development world (see DEVELOPERS.md).
@@ -303,16 +314,22 @@ def _standardised(flat):
 class OrientationMLP(BaseEstimator):
     """The log-odds that a frame is upside down, learned from upright frames alone.
 
-    A small network scores how "upside down" a frame looks, and a frame is compared with
-    its own rotated copy::
+    A small network, shared along the frame's width, scores how "upside down" a frame
+    looks, and a frame is compared with its own rotated copy::
 
-        f(x) = a . tanh(W x + b)              x = (t - mean t) / std t   (768,)
+        f(x) = sum_j a . tanh(W x_j + b)      x = (t - mean t) / std t   (24 x 32)
         s(t) = f(x) - f(x')                   x' = x rotated by 180 degrees
 
-    so that ``s(rot t) = -s(t)`` exactly: a frame and its rotation get opposite scores,
-    and ``sigmoid(s(t))`` is the probability that of the pair ``{t, rot t}`` it is ``t``
-    that is upside down. Fitted on upright frames only (self-supervised: the rotation
-    makes the other class) by minimising the penalised logistic loss
+    ``x_j`` is the ``j``-th full-height strip of ``x`` (``strip_width`` columns, every
+    ``strip_stride`` columns: 7 strips of 24 x 8 by default), so that the cues to "up"
+    (a lit ceiling, the floor, the walls' horizon) count wherever they stand across the
+    frame; ``strip_width=32`` is one strip, the whole frame (the network until the
+    ninth session). The strips' positions are symmetric, so the strips of ``x'`` are the
+    rotated strips of ``x`` and ``s(rot t) = -s(t)`` exactly: a frame and its rotation
+    get opposite scores, and ``sigmoid(s(t))`` is the probability that of the pair
+    ``{t, rot t}`` it is ``t`` that is upside down. Fitted on upright frames only
+    (self-supervised: the rotation makes the other class) by minimising the penalised
+    logistic loss
 
         L = 1/n sum_i log(1 + exp(s(t_i))) + alpha (|W|^2 + |a|^2)
 
@@ -330,7 +347,7 @@ class OrientationMLP(BaseEstimator):
     Parameters
     ----------
     hidden : int, default=ORIENTATION_HIDDEN
-        Hidden units ``k``.
+        Hidden units ``k`` (shared by the strips).
     alpha : float, default=ORIENTATION_ALPHA
         L2 penalty of the weights (not of the hidden biases).
     max_iter : int, default=ORIENTATION_MAX_ITER
@@ -345,12 +362,19 @@ class OrientationMLP(BaseEstimator):
         Networks saved before this parameter existed were fitted without shifts (and
         for 300 iterations at most); loaded, they report the defaults, and score as
         they were fitted.
+    strip_width : int, default=ORIENTATION_STRIP_WIDTH
+        Columns of a strip, 1 to 32; 32: the whole frame.
+    strip_stride : int, default=ORIENTATION_STRIP_STRIDE
+        Columns from one strip to the next; it must divide ``32 - strip_width``. The
+        network scores by the width of its weights (``coef_hidden_`` has ``24 *
+        strip_width`` columns), so a network saved before the strips (768 columns, one
+        strip) scores as it was fitted.
     random_state : int, RandomState instance or None, default=None
         The initial weights, then the shifts.
 
     Attributes
     ----------
-    coef_hidden_ : ndarray of shape (hidden, 768)
+    coef_hidden_ : ndarray of shape (hidden, 24 * strip_width)
         ``W``.
     intercept_hidden_ : ndarray of shape (hidden,)
         ``b``.
@@ -368,63 +392,87 @@ class OrientationMLP(BaseEstimator):
         "max_iter": [Interval(Integral, 1, None, closed="left")],
         "max_frames": [Interval(Integral, 1, None, closed="left"), None],
         "max_shift": [Interval(Integral, 0, None, closed="left")],
+        "strip_width": [Interval(Integral, 1, 32, closed="both")],
+        "strip_stride": [Interval(Integral, 1, None, closed="left")],
         "random_state": ["random_state"],
     }
 
     def __init__(self, hidden=ORIENTATION_HIDDEN, alpha=ORIENTATION_ALPHA,
                  max_iter=ORIENTATION_MAX_ITER, max_frames=None, max_shift=ORIENTATION_SHIFT,
+                 strip_width=ORIENTATION_STRIP_WIDTH, strip_stride=ORIENTATION_STRIP_STRIDE,
                  random_state=None):
         self.hidden = hidden
         self.alpha = alpha
         self.max_iter = max_iter
         self.max_frames = max_frames
         self.max_shift = max_shift
+        self.strip_width = strip_width
+        self.strip_stride = strip_stride
         self.random_state = random_state
 
-    def _loss(self, theta, X):
+    def _loss(self, theta, X, n_strips=1):
         """``L`` and its gradient with respect to ``theta = (W, b, a)`` flattened; ``X``
-        the standardised frames, (n, 768) float32. ``W x'`` is ``(rot W) x``, so that
-        each pass is one product of ``X`` with ``[W; rot W]`` and one of the gradients
-        ``[dA; dB]`` with ``X`` (float32 products, float64 sums)."""
-        k, d = self.hidden, X.shape[1]
+        the strips of the standardised frames, (n * n_strips, d) float32, frame by frame
+        (:func:`_strips`; the frames themselves for one strip). ``W x_j'`` is ``(rot W)
+        x_j``, so that each pass is one product of ``X`` with ``[W; rot W]`` and one of
+        the gradients ``[dA; dB]`` with ``X``. The products and the element-wise work on
+        the (n * n_strips, 2k) activations are float32, the sums over frames float64
+        (float64 activations made a fit of 7 strips 2.5x slower)."""
+        k, d, J = self.hidden, X.shape[1], n_strips
+        n = len(X) // J
         W, b, a = theta[:k * d].reshape(k, d), theta[k * d:k * (d + 1)], theta[-k:]
-        Z = X @ np.concatenate([W, _rot(W)]).T.astype(np.float32)    # (n, 2k)
-        AB = np.tanh(Z.astype(np.float64) + np.r_[b, b])
-        A, B = AB[:, :k], AB[:, k:]
-        s = (A - B) @ a                                               # (n,)
+        f32 = np.float32
+        AB = X @ np.concatenate([W, _rot(W)]).T.astype(f32)           # (nJ, 2k)
+        AB += np.r_[b, b].astype(f32)
+        np.tanh(AB, out=AB)
+        D = AB[:, :k] - AB[:, k:]                                     # (nJ, k)
+        D = D.reshape(n, J, k).sum(axis=1, dtype=np.float64)          # (n, k)
+        s = D @ a                                                     # (n,)
         L = np.logaddexp(0, s).mean() + self.alpha * (np.vdot(W, W) + a @ a)
-        g = expit(s) / len(X)                                         # dL/ds, (n,)
-        G = np.outer(g, np.r_[a, -a]) * (1 - AB ** 2)   # dL/d(W x + b), dL/d(W x' + b)
-        P = (G.T.astype(np.float32) @ X).astype(np.float64)          # (2k, 768)
+        g = expit(s) / len(s)                                         # dL/ds, (n,)
+        # dL/d(W x_j + b), dL/d(W x_j' + b): each strip of a frame gets the frame's dL/ds
+        G = np.square(AB, out=AB)
+        np.subtract(f32(1), G, out=G)
+        G *= np.r_[a, -a].astype(f32)
+        G *= np.repeat(g.astype(f32), J)[:, None]
+        P = (G.T @ X).astype(np.float64)                              # (2k, d)
         gW = P[:k] + _rot(P[k:]) + 2 * self.alpha * W
-        ga = (A - B).T @ g + 2 * self.alpha * a
-        return L, np.concatenate([gW.ravel(), G[:, :k].sum(0) + G[:, k:].sum(0), ga])
+        gb = G.sum(axis=0, dtype=np.float64)
+        ga = D.T @ g + 2 * self.alpha * a
+        return L, np.concatenate([gW.ravel(), gb[:k] + gb[k:], ga])
 
     def fit(self, tiny, y=None):
         """Fit on upright tiny images ``tiny`` (n, 768) or (n, 24, 32), float in [0, 1]."""
         validate_parameter_constraints(self._parameter_constraints, self.get_params(),
                                        caller_name=type(self).__name__)
+        if (32 - self.strip_width) % self.strip_stride:
+            raise InputError(f"OrientationMLP: strip_stride={self.strip_stride} must divide "
+                             f"32 - strip_width = {32 - self.strip_width}, so that the "
+                             "strips of a rotated frame are the rotated strips.")
         flat = np.asarray(tiny, dtype=np.float32).reshape(-1, 768)
         if len(flat) == 0:
             raise InputError("OrientationMLP needs at least one training frame; got none.")
         if self.max_frames is not None and len(flat) > self.max_frames:
             flat = flat[np.linspace(0, len(flat) - 1, self.max_frames).round().astype(int)]
-        k, d = self.hidden, flat.shape[1]
+        k, d = self.hidden, 24 * self.strip_width
+        J = _n_strips(self.strip_width, self.strip_stride)
         rng = check_random_state(self.random_state)
+        # the output weights' start: the sum over J strips keeps f's scale
         theta = np.concatenate([rng.standard_normal(k * d) / np.sqrt(d), np.zeros(k),
-                                rng.standard_normal(k) / np.sqrt(k)])
+                                rng.standard_normal(k) / np.sqrt(k * J)])
         if self.max_shift:
             from tinyplaces.recognition.finetune import shifted_frames
 
             shifts = np.random.default_rng(rng.randint(np.iinfo(np.int32).max))
             flat = np.concatenate([flat, shifted_frames(flat, shifts, self.max_shift)])
-        X = _standardised(flat).astype(np.float32)
+        X = _strips(_standardised(flat).astype(np.float32), self.strip_width,
+                    self.strip_stride)
         # one BLAS thread: the products (n x 768 by 768 x 2k) are too small to share,
         # and with other work on the cores, threads that wait for each other made a fit
         # 7x slower (0.44 s against 3.2 s for 800 frames, 2 threads on a loaded 2-core
         # machine)
         with threadpool_limits(1):
-            x, loss, n_iter = minimize_lbfgs(lambda t: self._loss(t, X), theta,
+            x, loss, n_iter = minimize_lbfgs(lambda t: self._loss(t, X, J), theta,
                                              max_iter=self.max_iter)
         self.coef_hidden_ = x[:k * d].reshape(k, d).copy()
         self.intercept_hidden_ = x[k * d:k * (d + 1)].copy()
@@ -437,16 +485,49 @@ class OrientationMLP(BaseEstimator):
         pair {t, rot t}; shape (n,)."""
         check_fitted(self, "coef_output_")
         flat = np.asarray(tiny, dtype=np.float32).reshape(-1, 768)
-        # W x' = (W rotated) x: one product with both, computed once and kept
+        # W x_j' = (W rotated) x_j: one product with both, computed once and kept
         cache = getattr(self, "_both", None)
         if cache is None or cache[0] is not self.coef_hidden_:
             W = self.coef_hidden_
+            width = W.shape[1] // 24       # the weights say it: 32 for a network saved
+            stride = self.strip_stride if width < 32 else 1   # before the strips
             both = np.concatenate([W, _rot(W)])
             cache = self._both = (W, np.ascontiguousarray(both.T),
                                   np.r_[self.intercept_hidden_, self.intercept_hidden_],
-                                  np.r_[self.coef_output_, -self.coef_output_])
-        _, WW, bb, aa = cache
-        return np.tanh(_standardised(flat) @ WW + bb) @ aa
+                                  np.r_[self.coef_output_, -self.coef_output_],
+                                  width, stride)
+        _, WW, bb, aa, width, stride = cache
+        X = _standardised(flat)
+        if width == 32:
+            return np.tanh(X @ WW + bb) @ aa
+        # each strip's score, then their sum frame by frame: (n J,) -> (n,)
+        H = np.tanh(_strips(X, width, stride) @ WW + bb)             # (n J, 2k)
+        return (H @ aa).reshape(len(flat), -1).sum(axis=1)
+
+
+def _n_strips(width, stride):
+    """Strips of ``width`` columns every ``stride`` columns across 32."""
+    return (32 - width) // stride + 1
+
+
+def _strips(X, width, stride):
+    """The full-height strips of frames ``X`` (n, 768): ``width`` columns every
+    ``stride`` columns, frame by frame, (n * J, 24 * width), each strip flattened row by
+    row (so that its 180-degree rotation is its reversal); ``X`` itself for one strip
+    of the whole width."""
+    if width == 32:
+        return X
+    return np.take(X, _strip_index(width, stride), axis=1).reshape(
+        len(X) * _n_strips(width, stride), -1)
+
+
+@functools.lru_cache(maxsize=8)
+def _strip_index(width, stride):
+    """The flat pixel indices of each strip, (J, 24 * width), row by row."""
+    cols = np.arange(_n_strips(width, stride))[:, None, None] * stride + np.arange(width)
+    index = (np.arange(24)[None, :, None] * 32 + cols).reshape(len(cols), -1)
+    index.flags.writeable = False
+    return index
 
 
 def novelty_statistics(tiny, whiten, dbn, whitened=None, orientation=None,
