@@ -1,7 +1,10 @@
 """Novelty statistics and the detector against their formulas, computed by hand."""
 
+import json
+
 import numpy as np
 import pytest
+from sklearn.base import clone
 
 from tinyplaces import DBN
 from tinyplaces.exceptions import InputError
@@ -263,6 +266,27 @@ def test_clipped_is_the_share_of_full_white_pixels_and_needs_five_percent():
     assert det.predict(x).tolist() == [False, True]
 
 
+def test_darkest_is_the_darkest_pixel_and_needs_five_gray_levels():
+    t = np.full((3, 768), 0.5, np.float32)
+    t[1, 17] = 0.02                                     # one deep shadow
+    t[2, :] = np.linspace(0.3, 0.9, 768)
+    S = novelty_statistics(t, whiten, DBN((4,), n_iter=1, random_state=0).fit(np.eye(768)))
+    np.testing.assert_allclose(S[:, NAMES.index("darkest")], [0.5, 0.02, 0.3], rtol=1e-6)
+    # training frames whose black level never moves: a level or two darker is the
+    # camera's noise, not novel; ten levels darker is another camera's black
+    rng = np.random.default_rng(7)
+    train = rng.standard_normal((1000, len(NAMES)))
+    train[:, NAMES.index("darkest")] = 0.2
+    det = NoveltyDetector().fit(train)
+    x = np.tile(np.median(train, axis=0), (2, 1))
+    x[:, NAMES.index("darkest")] = [0.2 - 2 / 255, 0.2 - 10 / 255]
+    assert det._z(x)[:, NAMES.index("darkest")] == pytest.approx([0.4, 2.0])
+    assert det.predict(x).tolist() == [False, True]
+    # brighter than every training frame's darkest pixel is not novel by it
+    x[:, NAMES.index("darkest")] = 0.6
+    assert np.all(det._z(x)[:, NAMES.index("darkest")] <= 0)
+
+
 def test_constant_statistic_flags_any_change():
     S = np.random.default_rng(4).standard_normal((500, len(NAMES)))
     S[:, NAMES.index("mean")] = 0.4
@@ -429,15 +453,57 @@ def test_orientation_network_refuses_bad_settings():
         OrientationMLP(strip_width=8, strip_stride=5).fit(upright_frames(5))
 
 
-def test_a_network_of_one_whole_strip_scores_whatever_its_stride():
-    """A network saved before the strips (weights 768 wide, loaded with today's default
-    ``strip_stride``) scores as it was fitted: the width is read from its weights."""
+def test_a_network_saved_before_the_strips_loads_and_scores_as_it_was(tmp_path):
+    """A network saved before the strips (weights 768 wide, no ``strip_width`` /
+    ``strip_stride`` params and no ``strip_stride_``; rewritten here as that version
+    wrote it) loads with today's default params and scores as it was fitted: the width
+    is read from its weights."""
+    from safetensors import safe_open
+    from safetensors.numpy import save as st_save
+
+    from tinyplaces import load, save
+    from tinyplaces.persistence import _digest
+
     X = upright_frames(80, seed=7)
     net = OrientationMLP(hidden=5, strip_width=32, random_state=0).fit(X[:60])
     want = net.decision_function(X[60:])
-    net.set_params(strip_width=8, strip_stride=4)       # what a loaded old model reports
-    del net._both
-    np.testing.assert_array_equal(net.decision_function(X[60:]), want)
+    with safe_open(str(save(net, tmp_path / "new.safetensors")), framework="np") as f:
+        meta, arrays = f.metadata(), {k: f.get_tensor(k) for k in f.keys()}
+    tree = json.loads(meta["tree"])
+    for name in ("strip_width", "strip_stride"):
+        del tree["params"]["__dict__"][name]
+    del tree["fitted"]["__dict__"]["strip_stride_"]
+    meta["tree"] = json.dumps(tree, separators=(",", ":"))
+    meta["sha256"] = _digest(meta["tree"], arrays)
+    (tmp_path / "old.safetensors").write_bytes(st_save(arrays, metadata=meta))
+    old = load(tmp_path / "old.safetensors")
+    assert (old.strip_width, old.strip_stride) == (8, 4) and not hasattr(old,
+                                                                         "strip_stride_")
+    np.testing.assert_array_equal(old.decision_function(X[60:]), want)
+
+
+def test_the_strips_score_as_fitted_whatever_is_set_after():
+    """Parameters set after the fit change nothing until the next fit (the stride is the
+    fitted ``strip_stride_``, the cache follows the weights), saved or not."""
+    X = upright_frames(80, seed=8)
+    net = OrientationMLP(hidden=4, strip_width=8, strip_stride=4, random_state=0).fit(X[:60])
+    want = net.decision_function(X[60:])
+    assert net.strip_stride_ == 4
+    for stride in (2, 5):
+        net.set_params(strip_stride=stride)
+        np.testing.assert_array_equal(net.decision_function(X[60:]), want)
+        fresh = clone(net)                     # its parameters say another stride
+        fresh.__dict__.update({k: v for k, v in net.__dict__.items() if k.endswith("_")})
+        np.testing.assert_array_equal(fresh.decision_function(X[60:]), want)
+    # new weights, new scores (the cache does not keep the old ones)
+    net.coef_output_ = 2 * net.coef_output_
+    np.testing.assert_allclose(net.decision_function(X[60:]), 2 * want)
+    assert net.decision_function(np.zeros((0, 768))).shape == (0,)
+    # fitted state that no strips of a 24 x 32 frame can have is refused
+    net.strip_stride_ = 5
+    net.coef_output_ = net.coef_output_.copy()
+    with pytest.raises(InputError, match="no strips"):
+        net.decision_function(X[60:])
 
 
 def test_detector_of_fewer_statistics_scores_the_first_ones():

@@ -55,8 +55,9 @@ def novelty_lines(results):
              "distance from the frame's DBN code to the nearest code of the frames the DBN "
              "learned) with the frame's own, which whitening discards (brightness, "
              "contrast, roughness along rows and columns, top-bottom balance, pixels "
-             "clipped at full white), each scaled against training frames held out of the "
-             "DBN (10 %, in time-contiguous blocks). A frame is novel when its most "
+             "clipped at full white, the darkest pixel), each scaled against training "
+             "frames held out of the DBN (10 %, in time-contiguous blocks). A frame is "
+             "novel when its most "
              f"unusual statistic is beyond the {results['novelty_quantile']:g} quantile of "
              "theirs" + _RANKING.get(results.get("novelty_ranking", "max"), "") + ". A "
              "novel frame is answered 'novel', an uncertain one 'unknown'.", ""]

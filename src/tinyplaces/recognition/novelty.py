@@ -31,6 +31,11 @@ Per frame, from its tiny image ``t`` (24 x 32, values in [0, 1]) and its whitene
     clipped          the share of the tiny image's pixels at full white (every camera
                      pixel of the cell saturated): over-exposure clips whole regions,
                      which the mean and contrast of a dark scene turned bright miss
+    darkest          the tiny image's darkest pixel (low: novel): the camera's black
+                     level and the scene's deepest shadow, which whitening, the mean and
+                     the contrast do not keep; a frame of another camera (photographs
+                     given to a model of the simulated world) shows blacks deeper than
+                     any training frame, however ordinary its content
 
 Roughness compares the detail at one pixel with the detail at two, whatever the contrast
 and the content: a sharp edge gives about log(1/2), a ramp (an edge blurred over several
@@ -125,6 +130,7 @@ STATISTICS = {
     "orientation": "high",
     "neighbour": "high",
     "clipped": "high",
+    "darkest": "low",
 }
 
 # The statistics of models learned from the training frames' content, whose z are summed
@@ -143,7 +149,11 @@ _CLIPPED = 1 - 0.5 / 255
 # photographs and the development world); normal simulated frames at most 1.3 % (99.9 %),
 # and at the 1 % floor first tried their sunny windows raised the cut for every other
 # fault (development world: upside-down 99.3 -> 98.4 %, motion smear 99.8 -> 98.7 %).
-_MIN_SCALE = {"clipped": 0.05}
+# The darkest pixel: a frame is not novel for a black level less than 5 gray levels (of
+# 255) under the training frames' 1 % quantile, which the camera's noise and the JPEG
+# move (the simulated frames' spread is 0.08, 20 levels; the floor is for training
+# frames whose darkest pixels all sit at one level).
+_MIN_SCALE = {"clipped": 0.05, "darkest": 5 / 255}
 
 # Hidden units and L2 penalty of the orientation network (OrientationMLP); chosen on the
 # development worlds (see DEVELOPERS.md): 32 units in the third session (seed 1), 64 in
@@ -158,7 +168,9 @@ ORIENTATION_ALPHA = 1e-4
 # iterations), 99.4 / 99.0 % with them (300), 99.5 / 99.1 % (150: half the fit's time).
 # Seventh session, seeds 1 / 2 / 3: 32 units at 150 iterations 98.9 / 98.4 / 92.3 %, 64 at
 # 150 99.2 / 98.9 / 95.3 % (twice the fit), 64 at 75 99.2 / 98.9 / 94.3 % (the fit of 32
-# at 150, taken); the false-novel rate within 0.3 point.
+# at 150, taken then; these with SciPy's optimizer, 99.2 / 98.7 / 94.6 % with tinyplaces');
+# the false-novel rate within 0.3 point. Ninth session: 32 units at 150 iterations again,
+# with the strips below (64 at 75 gave 98.8 / 99.6 / 98.7 % with them).
 ORIENTATION_SHIFT = 2
 ORIENTATION_MAX_ITER = 150
 # Its strips: 8 columns every 4 (7 strips of 24 x 8); chosen on the development worlds in
@@ -323,10 +335,11 @@ class OrientationMLP(BaseEstimator):
     ``x_j`` is the ``j``-th full-height strip of ``x`` (``strip_width`` columns, every
     ``strip_stride`` columns: 7 strips of 24 x 8 by default), so that the cues to "up"
     (a lit ceiling, the floor, the walls' horizon) count wherever they stand across the
-    frame; ``strip_width=32`` is one strip, the whole frame (the network until the
-    ninth session). The strips' positions are symmetric, so the strips of ``x'`` are the
-    rotated strips of ``x`` and ``s(rot t) = -s(t)`` exactly: a frame and its rotation
-    get opposite scores, and ``sigmoid(s(t))`` is the probability that of the pair
+    frame; ``strip_width=32`` is one strip, the whole frame (the formula of the network
+    until the ninth session; its fit now differs from that one's by float32 rounding).
+    The strips' positions are symmetric, so the strips of ``x'`` are the rotated strips
+    of ``x`` and ``s(rot t) = -s(t)`` exactly: a frame and its rotation get opposite
+    scores, and ``sigmoid(s(t))`` is the probability that of the pair
     ``{t, rot t}`` it is ``t`` that is upside down. Fitted on upright frames only
     (self-supervised: the rotation makes the other class) by minimising the penalised
     logistic loss
@@ -366,9 +379,11 @@ class OrientationMLP(BaseEstimator):
         Columns of a strip, 1 to 32; 32: the whole frame.
     strip_stride : int, default=ORIENTATION_STRIP_STRIDE
         Columns from one strip to the next; it must divide ``32 - strip_width``. The
-        network scores by the width of its weights (``coef_hidden_`` has ``24 *
-        strip_width`` columns), so a network saved before the strips (768 columns, one
-        strip) scores as it was fitted.
+        network scores as it was fitted, by its fitted state: the width of its weights
+        (``coef_hidden_`` has ``24 * strip_width`` columns) and ``strip_stride_``, so
+        that a network saved before the strips (768 columns, one strip; loaded, it
+        reports today's defaults) scores as it did, and parameters set after the fit
+        change nothing until the next fit.
     random_state : int, RandomState instance or None, default=None
         The initial weights, then the shifts.
 
@@ -380,6 +395,9 @@ class OrientationMLP(BaseEstimator):
         ``b``.
     coef_output_ : ndarray of shape (hidden,)
         ``a``.
+    strip_stride_ : int
+        The stride the strips were fitted with (1 for one strip; absent from networks
+        saved before the strips, which are one strip).
     n_iter_ : int
         L-BFGS iterations run.
     loss_ : float
@@ -415,9 +433,11 @@ class OrientationMLP(BaseEstimator):
         the strips of the standardised frames, (n * n_strips, d) float32, frame by frame
         (:func:`_strips`; the frames themselves for one strip). ``W x_j'`` is ``(rot W)
         x_j``, so that each pass is one product of ``X`` with ``[W; rot W]`` and one of
-        the gradients ``[dA; dB]`` with ``X``. The products and the element-wise work on
-        the (n * n_strips, 2k) activations are float32, the sums over frames float64
-        (float64 activations made a fit of 7 strips 2.5x slower)."""
+        the gradients ``[dA; dB]`` with ``X``. The products (the gradients' sums over
+        frames among them) and the element-wise work on the (n * n_strips, 2k)
+        activations are float32, the sums over strips and frames of the scores, the loss
+        and the biases' gradients float64 (float64 activations made a fit of 7 strips of
+        64 units 2.5x slower: 91 against 36 s for 75 iterations on 9,000 frames)."""
         k, d, J = self.hidden, X.shape[1], n_strips
         n = len(X) // J
         W, b, a = theta[:k * d].reshape(k, d), theta[k * d:k * (d + 1)], theta[-k:]
@@ -478,6 +498,7 @@ class OrientationMLP(BaseEstimator):
         self.intercept_hidden_ = x[k * d:k * (d + 1)].copy()
         self.coef_output_ = x[-k:].copy()
         self.n_iter_, self.loss_ = int(n_iter), float(loss)
+        self.strip_stride_ = int(self.strip_stride) if J > 1 else 1
         return self
 
     def decision_function(self, tiny):
@@ -485,14 +506,23 @@ class OrientationMLP(BaseEstimator):
         pair {t, rot t}; shape (n,)."""
         check_fitted(self, "coef_output_")
         flat = np.asarray(tiny, dtype=np.float32).reshape(-1, 768)
-        # W x_j' = (W rotated) x_j: one product with both, computed once and kept
+        # W x_j' = (W rotated) x_j: one product with both, computed once for these weights
+        # and kept
+        weights = (self.coef_hidden_, self.intercept_hidden_, self.coef_output_)
         cache = getattr(self, "_both", None)
-        if cache is None or cache[0] is not self.coef_hidden_:
+        if cache is None or any(a is not b for a, b in zip(cache[0], weights, strict=True)):
             W = self.coef_hidden_
-            width = W.shape[1] // 24       # the weights say it: 32 for a network saved
-            stride = self.strip_stride if width < 32 else 1   # before the strips
+            # the fitted weights say how they score, not the parameters (which may have
+            # been set since, and which a network saved before the strips reports as
+            # today's defaults): their width, and the stride they were fitted with (one
+            # strip for 768 columns)
+            width = W.shape[1] // 24
+            stride = getattr(self, "strip_stride_", 1) if width < 32 else 1
+            if width * 24 != W.shape[1] or (32 - width) % stride:
+                raise InputError(f"OrientationMLP: weights of {W.shape[1]} columns and "
+                                 f"strip_stride_={stride} are no strips of a 24 x 32 frame.")
             both = np.concatenate([W, _rot(W)])
-            cache = self._both = (W, np.ascontiguousarray(both.T),
+            cache = self._both = (weights, np.ascontiguousarray(both.T),
                                   np.r_[self.intercept_hidden_, self.intercept_hidden_],
                                   np.r_[self.coef_output_, -self.coef_output_],
                                   width, stride)
@@ -502,7 +532,7 @@ class OrientationMLP(BaseEstimator):
             return np.tanh(X @ WW + bb) @ aa
         # each strip's score, then their sum frame by frame: (n J,) -> (n,)
         H = np.tanh(_strips(X, width, stride) @ WW + bb)             # (n J, 2k)
-        return (H @ aa).reshape(len(flat), -1).sum(axis=1)
+        return (H @ aa).reshape(len(flat), _n_strips(width, stride)).sum(axis=1)
 
 
 def _n_strips(width, stride):
@@ -518,7 +548,7 @@ def _strips(X, width, stride):
     if width == 32:
         return X
     return np.take(X, _strip_index(width, stride), axis=1).reshape(
-        len(X) * _n_strips(width, stride), -1)
+        len(X) * _n_strips(width, stride), 24 * width)
 
 
 @functools.lru_cache(maxsize=8)
@@ -556,7 +586,7 @@ def novelty_statistics(tiny, whiten, dbn, whitened=None, orientation=None,
 
     Returns
     -------
-    ndarray of shape (n, 10), float64
+    ndarray of shape (n, 11), float64
     """
     return _statistics_and_codes(tiny, whiten, dbn, whitened, orientation, neighbours)[0]
 
@@ -590,9 +620,10 @@ def _statistics_and_codes(tiny, whiten, dbn, whitened=None, orientation=None,
     rough_y = np.log(detail(T[:, 1:] - T[:, :-1]) / detail(T[:, 2:] - T[:, :-2]))
     upright = (x @ _TOP_MINUS_BOTTOM) / np.sqrt(var)
     clipped = np.count_nonzero(flat >= _CLIPPED, axis=1) / 768
+    darkest = x.min(axis=1)
     S = np.empty((n, len(STATISTICS)))
     for k, column in enumerate((f1, upside, mean, 0.5 * np.log(var), rough_x, rough_y,
-                                upright, orient, near, clipped)):
+                                upright, orient, near, clipped, darkest)):
         S[:, k] = column
     return S, codes
 
@@ -647,7 +678,7 @@ class NoveltyDetector(BaseEstimator):
     >>> det = NoveltyDetector().fit(S)
     >>> float(det.predict(S).mean())             # novel training frames: 1 - quantile
     0.01
-    >>> bool(det.predict(S[:1] + [[9, 0, 0, 0, 0, 0, 0, 0, 0, 0]])[0])   # a huge free energy
+    >>> bool(det.predict(S[:1] + [[9] + [0] * 10])[0])   # a huge free energy
     True
     """
 
@@ -678,7 +709,7 @@ class NoveltyDetector(BaseEstimator):
         return S
 
     def fit(self, S, y=None):
-        """Fit the standardisation and the cut on training statistics ``S`` (n, 10)."""
+        """Fit the standardisation and the cut on training statistics ``S`` (n, 11)."""
         validate_parameter_constraints(self._parameter_constraints, self.get_params(),
                                        caller_name=type(self).__name__)
         names = list(STATISTICS)
@@ -719,7 +750,7 @@ class NoveltyDetector(BaseEstimator):
         return self
 
     def _z(self, S):
-        """Per statistic, how far beyond normal on its novel side(s); (n, 10)."""
+        """Per statistic, how far beyond normal on its novel side(s); (n, 11)."""
         d = S - self.center_
         return np.maximum(d / self.scale_high_, -d / self.scale_low_)
 

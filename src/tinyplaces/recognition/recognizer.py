@@ -378,7 +378,7 @@ class PlaceRecognizer(ClassifierMixin, TransformerMixin, BaseEstimator):
         The novelty model's bank of DBN codes of the frames its DBN learned
         (:class:`~tinyplaces.recognition.novelty.CodeNeighbours`, the ``neighbour``
         statistic); a model saved before it has none (its detector reads 8 statistics;
-        one saved before the ``clipped`` statistic reads 9).
+        one saved before the ``clipped`` statistic reads 9, before ``darkest`` 10).
     n_iter_ : int or ndarray of shape (1,)
         Iterations the classifier's solver ran (its ``n_iter_``; bounded by
         ``max_iter``). The DBN's epochs are ``n_iter``.
