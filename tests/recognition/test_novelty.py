@@ -453,11 +453,16 @@ def test_orientation_network_refuses_bad_settings():
         OrientationMLP(strip_width=8, strip_stride=5).fit(upright_frames(5))
 
 
-def test_a_network_saved_before_the_strips_loads_and_scores_as_it_was(tmp_path):
+@pytest.mark.parametrize("fitted, dropped", [
+    ({"strip_width": 32}, ("strip_width", "strip_stride")),   # before the strips
+    ({"strip_width": 8, "strip_stride": 2}, ())])             # the first strips version
+def test_a_network_saved_by_an_earlier_version_loads_and_scores_as_it_was(tmp_path, fitted,
+                                                                         dropped):
     """A network saved before the strips (weights 768 wide, no ``strip_width`` /
-    ``strip_stride`` params and no ``strip_stride_``; rewritten here as that version
-    wrote it) loads with today's default params and scores as it was fitted: the width
-    is read from its weights."""
+    ``strip_stride`` params and no ``strip_stride_``), or by the first version with
+    strips (its params saved, no ``strip_stride_``), rewritten here as those versions
+    wrote them, loads and scores as it was fitted: the width is read from its weights,
+    the stride from its saved params where there is no ``strip_stride_``."""
     from safetensors import safe_open
     from safetensors.numpy import save as st_save
 
@@ -465,20 +470,21 @@ def test_a_network_saved_before_the_strips_loads_and_scores_as_it_was(tmp_path):
     from tinyplaces.persistence import _digest
 
     X = upright_frames(80, seed=7)
-    net = OrientationMLP(hidden=5, strip_width=32, random_state=0).fit(X[:60])
+    net = OrientationMLP(hidden=5, random_state=0, **fitted).fit(X[:60])
     want = net.decision_function(X[60:])
     with safe_open(str(save(net, tmp_path / "new.safetensors")), framework="np") as f:
         meta, arrays = f.metadata(), {k: f.get_tensor(k) for k in f.keys()}
     tree = json.loads(meta["tree"])
-    for name in ("strip_width", "strip_stride"):
+    for name in dropped:
         del tree["params"]["__dict__"][name]
     del tree["fitted"]["__dict__"]["strip_stride_"]
     meta["tree"] = json.dumps(tree, separators=(",", ":"))
     meta["sha256"] = _digest(meta["tree"], arrays)
     (tmp_path / "old.safetensors").write_bytes(st_save(arrays, metadata=meta))
     old = load(tmp_path / "old.safetensors")
-    assert (old.strip_width, old.strip_stride) == (8, 4) and not hasattr(old,
-                                                                         "strip_stride_")
+    assert not hasattr(old, "strip_stride_")
+    if dropped:
+        assert (old.strip_width, old.strip_stride) == (8, 4)      # today's defaults
     np.testing.assert_array_equal(old.decision_function(X[60:]), want)
 
 
@@ -517,6 +523,10 @@ def test_detector_of_fewer_statistics_scores_the_first_ones():
     del old.below_cut_                              # and before below_cut: the max rule
     S[:, -1] = 1e6                                  # the missing statistic: ignored
     got = old.score_samples(S)
+    # and the matrices of its day, without the column, are scored the same
+    np.testing.assert_array_equal(old.score_samples(S[:, :-1]), got)
+    with pytest.raises(InputError, match="shape"):
+        old.score_samples(S[:, :-2])
     np.testing.assert_allclose(got, full._z(S)[:, :-1].max(axis=1))
     assert old.explain(S[:3]).tolist() == [NAMES[k] for k in full._z(S[:3])[:, :-1].argmax(1)]
 

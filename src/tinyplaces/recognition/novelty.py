@@ -57,8 +57,8 @@ score is ``m`` for those frames; the frames under the cut are ranked (``below_cu
 the evidence of several statistics at once, ``t = sum_k z_k`` (each ``z_k >= 0``) over
 the statistics of the models learned from the training frames' content
 (:data:`MODEL_STATISTICS`: the DBN's free energy, its upside-down ratio, the
-orientation network, the code neighbours; ``"models"``, the default) or over all ten
-(``"all"``), squashed under the cut::
+orientation network, the code neighbours; ``"models"``, the default) or over all of
+them (``"all"``), squashed under the cut::
 
     score = m                        if m > tau       (novel)
             tau * t / (t + t_50)     otherwise        (< tau: never novel)
@@ -149,10 +149,11 @@ _CLIPPED = 1 - 0.5 / 255
 # photographs and the development world); normal simulated frames at most 1.3 % (99.9 %),
 # and at the 1 % floor first tried their sunny windows raised the cut for every other
 # fault (development world: upside-down 99.3 -> 98.4 %, motion smear 99.8 -> 98.7 %).
-# The darkest pixel: a frame is not novel for a black level less than 5 gray levels (of
-# 255) under the training frames' 1 % quantile, which the camera's noise and the JPEG
-# move (the simulated frames' spread is 0.08, 20 levels; the floor is for training
-# frames whose darkest pixels all sit at one level).
+# The darkest pixel: its scale (the median's distance to the training frames' 1 %
+# quantile) is at least 5 gray levels (of 255), which the camera's noise and the JPEG
+# move, so that a frame is novel by it only some 5 x tau levels under the median (the
+# simulated frames' scale is 0.08, 20 levels; the floor is for training frames whose
+# darkest pixels all sit at one level).
 _MIN_SCALE = {"clipped": 0.05, "darkest": 5 / 255}
 
 # Hidden units and L2 penalty of the orientation network (OrientationMLP); chosen on the
@@ -397,7 +398,8 @@ class OrientationMLP(BaseEstimator):
         ``a``.
     strip_stride_ : int
         The stride the strips were fitted with (1 for one strip; absent from networks
-        saved before the strips, which are one strip).
+        saved before the strips, which are one strip, and from those of the first
+        version with strips, whose saved ``strip_stride`` is the one fitted).
     n_iter_ : int
         L-BFGS iterations run.
     loss_ : float
@@ -515,9 +517,11 @@ class OrientationMLP(BaseEstimator):
             # the fitted weights say how they score, not the parameters (which may have
             # been set since, and which a network saved before the strips reports as
             # today's defaults): their width, and the stride they were fitted with (one
-            # strip for 768 columns)
+            # strip for 768 columns; a file of the first strips version, without
+            # strip_stride_, holds its fitted parameters). Weights are replaced, not
+            # edited in place: the cache follows the arrays, not their contents.
             width = W.shape[1] // 24
-            stride = getattr(self, "strip_stride_", 1) if width < 32 else 1
+            stride = getattr(self, "strip_stride_", self.strip_stride) if width < 32 else 1
             if width * 24 != W.shape[1] or (32 - width) % stride:
                 raise InputError(f"OrientationMLP: weights of {W.shape[1]} columns and "
                                  f"strip_stride_={stride} are no strips of a 24 x 32 frame.")
@@ -698,7 +702,11 @@ class NoveltyDetector(BaseEstimator):
 
     def _check(self, S, fitted=True):
         S = np.asarray(S, dtype=np.float64)
-        if S.ndim != 2 or S.shape[1] != len(STATISTICS) or S.shape[0] == 0:
+        # a detector saved before the later statistics existed also scores the matrices
+        # of its day (their first columns are today's)
+        need = len(self.center_) if fitted and hasattr(self, "center_") else len(STATISTICS)
+        if (S.ndim != 2 or S.shape[0] == 0 or S.shape[1] < need
+                or (S.shape[1] != len(STATISTICS) and S.shape[1] != need)):
             raise InputError(f"novelty statistics must be a non-empty array (n_frames, "
                              f"{len(STATISTICS)}) from novelty_statistics; got shape "
                              f"{S.shape}.")

@@ -330,7 +330,7 @@ class PlaceRecognizer(ClassifierMixin, TransformerMixin, BaseEstimator):
     novelty_ranking : {"models", "all", "max"}, default="models"
         How :meth:`novelty_score` ranks the frames under the cut (``NoveltyDetector``'s
         ``below_cut``; the decisions are the same whichever): by the sum of the four
-        statistics of models learned from the training frames, of all ten, or by the
+        statistics of models learned from the training frames, of all of them, or by the
         most unusual one (the score before 2026-12-15's fourth session).
     novelty_label : str, default="novel"
         The answer of :meth:`predict` with ``novelty=True`` for novel frames (distinct
