@@ -16,7 +16,9 @@ and per illumination):
   quantile on the held-out frames) and joined to the max rule, the cut again the 0.99
   quantile of the held-out frames;
 - **the black level**: the darkest pixel of the tiny image (``min``) or its 1 / 2 / 5 %
-  quantile, one-sided (novel when darker), as an 11th statistic of the max rule.
+  quantile, one-sided (novel when darker), as an 11th statistic of the max rule;
+- and, as a check, the library's own ``NoveltyDetector`` on the eleven statistics (the
+  darkest pixel taken): the same decisions as ``max + darkest pixel, min``.
 
 Everything a candidate needs is cached by ``study_orientation.py`` (its ``prepare``:
 the paper alphabet of each world, the statistics and tiny images of the held-out, test
@@ -72,7 +74,9 @@ def _joined(zh, zs, extra_h, extra_s, side):
         scale = max(np.quantile(extra_h, 0.99) - c, 1e-12)
         return np.maximum(zh, (extra_h - c) / scale), [np.maximum(z, (e - c) / scale)
                                                        for z, e in zip(zs, extra_s, strict=True)]
-    scale = max(c - np.quantile(extra_h, 0.01), 5 / 255)
+    from tinyplaces.recognition.novelty import _MIN_SCALE
+
+    scale = max(c - np.quantile(extra_h, 0.01), _MIN_SCALE["darkest"])
     return np.maximum(zh, (c - extra_h) / scale), [np.maximum(z, (c - e) / scale)
                                                    for z, e in zip(zs, extra_s, strict=True)]
 
@@ -105,8 +109,15 @@ def candidates(P, S):
         h, (t, fl) = _joined(top["held"], [top["test"], top["fault"]], f(pixels["held"]),
                              [f(pixels["test"]), f(pixels["fault"])], "low")
         out[f"max + darkest pixel, {name}"] = (t, fl, h)
-    return {name: (t > np.quantile(h, 0.99), fl > np.quantile(h, 0.99))
+    rows = {name: (t > np.quantile(h, 0.99), fl > np.quantile(h, 0.99))
             for name, (t, fl, h) in out.items()}
+    # what the library does now: its detector on the eleven statistics (the darkest
+    # pixel its 11th column); the same decisions as "max + darkest pixel, min"
+    eleven = {k: np.concatenate([S[k], pixels[k].min(1)[:, None]], axis=1) for k in S}
+    det11 = NoveltyDetector().fit(eleven["held"])
+    rows["the library's detector, eleven statistics"] = (det11.predict(eleven["test"]),
+                                                         det11.predict(eleven["fault"]))
+    return rows
 
 
 def main(argv=None):
