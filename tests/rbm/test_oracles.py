@@ -37,6 +37,27 @@ def test_hidden_conditional_and_free_energy_match_enumeration(cls):
         np.testing.assert_allclose(f_model, -logsumexp(log_joint), rtol=1e-10)
 
 
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_softplus_is_log_one_plus_exp_without_overflow(dtype):
+    """The free energy's softplus, max(x, 0) + log1p(exp(-|x|)), against log1p(exp(x))
+    in float64 (x + log1p(exp(-x)) where exp(x) would lose digits or overflow);
+    infinities and NaN exactly."""
+    from tinyplaces.rbm._base import _softplus
+
+    x = np.concatenate([np.linspace(-120, 120, 24001), [0.0, -0.0, 1e30, -1e30, 1e-30]])
+    x = x.astype(dtype)
+    got = _softplus(x)
+    assert got.dtype == dtype
+    x64 = x.astype(np.float64)
+    want = np.where(x64 < 30, np.log1p(np.exp(np.minimum(x64, 30))),
+                    x64 + np.log1p(np.exp(-np.abs(x64))))
+    np.testing.assert_allclose(got, want, rtol=4 * np.finfo(dtype).eps,
+                               atol=np.finfo(dtype).tiny)
+    special = np.array([np.inf, -np.inf, np.nan], dtype=dtype)
+    np.testing.assert_array_equal(_softplus(special), np.array([np.inf, 0, np.nan], dtype))
+    assert _softplus(np.asarray(dtype(0.5))) == pytest.approx(np.logaddexp(0, 0.5), rel=1e-6)
+
+
 def test_bernoulli_visible_conditional_matches_enumeration():
     rbm = _random_rbm(BernoulliRBM, 4, 3, seed=3)
     V, H, logp = bernoulli_joint(rbm)                          # (16, 8)

@@ -781,8 +781,7 @@ class NoveltyDetector(BaseEstimator):
         of them with ``below_cut="all"``, the :data:`MODEL_STATISTICS` among them with
         ``"models"``, or all used where none of those is)."""
         names = self.statistic_names_[:len(self.center_)]
-        used = [k for k in range(len(names))
-                if np.isfinite(self.scale_high_[k]) or np.isfinite(self.scale_low_[k])]
+        used = np.flatnonzero(np.isfinite(self.scale_high_) | np.isfinite(self.scale_low_))
         if self.below_cut_ == "all":
             return used
         if self.below_cut_ != "models":
