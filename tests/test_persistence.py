@@ -119,6 +119,49 @@ def test_a_file_naming_another_class_is_refused_without_executing_it(tmp_path,
     assert called == []
 
 
+@pytest.mark.parametrize("module", ["tinyplaces.cli.__main__", "tinyplaces.cli"])
+def test_a_file_naming_a_class_of_another_tinyplaces_module_imports_nothing(tmp_path,
+                                                                          module):
+    """A forged file (its digest recomputed) naming a class in a tinyplaces module that
+    defines no estimator is refused before that module is imported: importing the CLI's
+    ``__main__`` ran the command line with the process's arguments."""
+    import sys
+
+    sys.modules.pop("tinyplaces.cli.__main__", None)
+    before = set(sys.modules)
+    path = _forge(tmp_path, {"__estimator__": f"{module}.X",
+                             "params": {"__dict__": {}}, "fitted": {"__dict__": {}}})
+    with pytest.raises(ValueError, match="not allowed"):
+        load(path)
+    assert "tinyplaces.cli.__main__" not in set(sys.modules) - before
+
+
+def test_the_modules_load_may_import_are_those_that_define_estimators():
+    """``persistence._ESTIMATOR_MODULES`` is every tinyplaces module that defines a
+    public estimator (so that no model of a new one fails to load), and no other."""
+    import importlib
+    import pkgutil
+
+    from sklearn.base import BaseEstimator
+
+    import tinyplaces
+    from tinyplaces.persistence import _ESTIMATOR_MODULES
+
+    found = set()
+    for info in pkgutil.walk_packages(tinyplaces.__path__, "tinyplaces."):
+        if info.name.endswith("__main__"):
+            continue
+        try:
+            module = importlib.import_module(info.name)
+        except ImportError:          # an extra that is not installed (rospy)
+            continue
+        if any(isinstance(c, type) and issubclass(c, BaseEstimator)
+               and c.__module__ == info.name and not n.startswith("_")
+               for n, c in vars(module).items()):
+            found.add(info.name)
+    assert found == set(_ESTIMATOR_MODULES)
+
+
 def test_newer_format_versions_are_refused(tmp_path):
     with pytest.raises(ValueError, match="format version '99'"):
         load(_forge(tmp_path, None, version="99"))

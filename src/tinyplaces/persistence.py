@@ -47,6 +47,24 @@ _SKLEARN_ALLOWED = {
 }
 _SAFE_DTYPES = {"b", "i", "u", "f"}
 
+# The tinyplaces modules that define the estimators a model may contain. Only these are
+# imported by name from a file: importing any other module a file names (a script's
+# ``__main__``, a module with import-time work) would run its code before any check
+# (``tests/test_persistence.py`` holds this set to the package's estimator modules).
+_ESTIMATOR_MODULES = frozenset({
+    "tinyplaces.experiments.baselines",
+    "tinyplaces.preprocessing.tinyimages",
+    "tinyplaces.preprocessing.whitening",
+    "tinyplaces.rbm.bernoulli",
+    "tinyplaces.rbm.dbn",
+    "tinyplaces.rbm.gaussian",
+    "tinyplaces.recognition.calibration",
+    "tinyplaces.recognition.cnn",
+    "tinyplaces.recognition.novelty",
+    "tinyplaces.recognition.recognizer",
+    "tinyplaces.recognition.temporal",
+})
+
 
 def _class_path(cls):
     for public in _SKLEARN_ALLOWED:
@@ -60,12 +78,13 @@ def _resolve_class(path):
     """The estimator class named ``path``, if it is allowed.
 
     Allowed: the listed scikit-learn classes, and public estimator classes *defined* in
-    a ``tinyplaces`` module (not names merely imported there).
+    one of tinyplaces' estimator modules (not names merely imported there). Nothing else
+    is imported.
     """
     if not isinstance(path, str) or "." not in path:
         raise InputError(f"model file names an invalid class {path!r}")
     module, name = path.rsplit(".", 1)
-    ours = path.startswith("tinyplaces.") and not name.startswith("_")
+    ours = module in _ESTIMATOR_MODULES and not name.startswith("_")
     if not (ours or path in _SKLEARN_ALLOWED):
         raise InputError(f"model file names class {path!r}, which is not allowed: only "
                          "tinyplaces estimators and " + ", ".join(sorted(_SKLEARN_ALLOWED))
