@@ -43,9 +43,20 @@ def load_recognizer(model_path):
 
 
 def _training_split(path):
-    """A folder with train/ and eval/ trains on train/ (and evaluates on eval/)."""
-    path = Path(path).expanduser()
-    return path / "train" if (path / "train").is_dir() and (path / "eval").is_dir() else path
+    """A folder with train/ and eval/ (or test/, val/) trains on train/ (and evaluates on
+    the other)."""
+    from tinyplaces.datasets.folders import split_folders
+
+    splits = split_folders(path)
+    return Path(path).expanduser() if splits is None else splits[0]
+
+
+def _evaluation_split(path):
+    """A folder with train/ and eval/ (or test/, val/) is evaluated on the second."""
+    from tinyplaces.datasets.folders import split_folders
+
+    splits = split_folders(path)
+    return Path(path).expanduser() if splits is None else splits[1]
 
 
 def train_model(data, model_path, *, labs=None, parts=None, sequences=None, conditions=None,
@@ -125,8 +136,8 @@ def evaluate_model(model_path, data, *, threshold=None, labs=None, parts=None,
                    sequences=None, conditions=None, cache=None, topic=None, labels=None,
                    plots=None, max_runs=12):
     """The Table 1 measures of a saved model on a labelled data set (its ``eval/`` when
-    it has ``train/`` and ``eval/``), optionally a selection of COLD runs; ``topic`` and
-    ``labels`` apply to ROS bags.
+    it has ``train/`` and ``eval/``, or ``test/``, ``val/``), optionally a selection of
+    COLD runs; ``topic`` and ``labels`` apply to ROS bags.
 
     Frames of rooms the model does not know count as errors, with a warning naming those
     rooms; when the data shares no room with the model it is an error. Rates that cannot
@@ -151,9 +162,7 @@ def evaluate_model(model_path, data, *, threshold=None, labs=None, parts=None,
                              "to plot: --plots needs a softmax model.")
         check_output(plots, "--plots", folder=True, needs="the figures need")
     threshold = rec.threshold if threshold is None else threshold
-    path = Path(data).expanduser()
-    if (path / "train").is_dir() and (path / "eval").is_dir():
-        path = path / "eval"
+    path = _evaluation_split(data)
     tiny, index, kind = load_tiny(path, labs=labs, parts=parts, sequences=sequences,
                                   conditions=conditions, cache=cache, topic=topic,
                                   labels=labels)

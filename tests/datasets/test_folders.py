@@ -96,27 +96,68 @@ def test_manifest(tmp_path):
     assert load_manifest(tmp_path / "plain.csv").lengths().tolist() == [1, 1]
 
 
-def test_manifest_labels_folded_into_one_room_are_named(tmp_path):
+def test_manifest_labels_are_rooms_unless_they_are_cold_labels(tmp_path):
+    """COLD's rule (the -A/-B part and trailing digits dropped) folds COLD's own labels
+    into its rooms; a user's labels are the rooms as written: office1 and office2, Room
+    101 and Room 102 (no room "Room " with a trailing space), R1 and R2 stay apart,
+    quietly, with or without a category column."""
     import warnings
 
     (tmp_path / "img").mkdir()
-    for n in "abcd":
+    names = "abcdefghij"
+    for n in names:
         (tmp_path / "img" / f"{n}.jpg").write_bytes(b"")
-    (tmp_path / "m.csv").write_text("path,label\nimg/a.jpg,kitchen\nimg/b.jpg,office1\n"
-                                    "img/c.jpg,office2\nimg/d.jpg,kitchen\n")
-    with pytest.warns(UserWarning, match=r"'office1', 'office2' -> 'office'.*'category'"):
-        idx = load_manifest(tmp_path / "m.csv")
-    assert sorted(set(idx["category"].tolist())) == ["kitchen", "office"]   # as documented
-    # COLD's own labels fold by design, and a category column names the rooms: quiet
+    labels = ["kitchen", "office1", "office2", "Room 101", "Room 102", "R1", "R2",
+              "hall-b", "Lab2", "kitchen"]
+    (tmp_path / "m.csv").write_text("path,label\n" + "".join(
+        f"img/{n}.jpg,{label}\n" for n, label in zip(names, labels, strict=True)))
+    (tmp_path / "empty.csv").write_text("path,label,category\n" + "".join(
+        f"img/{n}.jpg,{label},\n" for n, label in zip(names, labels, strict=True)))
     (tmp_path / "cold.csv").write_text("path,label\nimg/a.jpg,2PO1-A\nimg/b.jpg,2PO2-A\n"
-                                       "img/c.jpg,CR-B\n")
-    (tmp_path / "named.csv").write_text("path,label,category\nimg/a.jpg,office1,office1\n"
-                                        "img/b.jpg,office2,office2\n")
+                                       "img/c.jpg,CR-B\nimg/d.jpg,1PO1\nimg/e.jpg,LAB\n")
+    (tmp_path / "named.csv").write_text("path,label,category\nimg/a.jpg,office1,office\n"
+                                        "img/b.jpg,office2,office\n")
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        assert set(load_manifest(tmp_path / "cold.csv")["category"]) == {"2PO", "CR"}
-        assert set(load_manifest(tmp_path / "named.csv")["category"]) == {"office1",
-                                                                          "office2"}
+        for name in ("m.csv", "empty.csv"):
+            idx = load_manifest(tmp_path / name)
+            assert idx["category"].tolist() == labels
+        assert load_manifest(tmp_path / "cold.csv")["category"].tolist() == [
+            "2PO", "2PO", "CR", "1PO", "LAB"]
+        assert set(load_manifest(tmp_path / "named.csv")["category"]) == {"office"}
+
+
+def test_label_category_folds_only_cold_labels_of_cold_rooms():
+    from tinyplaces.datasets._names import label_category
+
+    assert label_category(" 2PO1-A ") == "2PO"
+    assert label_category("CR-B") == "CR"
+    assert label_category("R1") == "R1"            # COLD-like, but R is no COLD room
+    assert label_category("cr1") == "cr1"          # not COLD's upper case
+    assert label_category(np.array(["KT2", "Room 7"])).tolist() == ["KT", "Room 7"]
+
+
+def test_an_image_folder_of_split_folders_is_refused_not_read_as_rooms(tmp_path):
+    """root/train/<room>/ beside root/test/<room>/: its "rooms" would be train and test
+    (a model of two rooms named after the splits); train and evaluate take the splits
+    themselves, eval/, test/ or val/ beside train/."""
+    from tinyplaces.datasets.folders import split_folders
+
+    for split in ("train", "test"):
+        for room in ("kitchen", "office"):
+            (tmp_path / split / room).mkdir(parents=True)
+            (tmp_path / split / room / "1.jpg").write_bytes(b"")
+    with pytest.raises(ValueError, match="split folders test, train.*give one split"):
+        load_image_folder(tmp_path)
+    assert load_image_folder(tmp_path / "train")["label"].tolist() == ["kitchen", "office"]
+    assert split_folders(tmp_path) == (tmp_path / "train", tmp_path / "test")
+    from tinyplaces.tasks import _evaluation_split, _training_split  # train, evaluate
+
+    assert (_training_split(tmp_path), _evaluation_split(tmp_path)) == (
+        tmp_path / "train", tmp_path / "test")
+    (tmp_path / "eval").mkdir()
+    assert split_folders(tmp_path) == (tmp_path / "train", tmp_path / "eval")
+    assert split_folders(tmp_path / "train") is None
 
 
 def test_manifest_listing_a_frame_twice(tmp_path):
@@ -168,3 +209,17 @@ def test_links_to_nothing_are_skipped_and_recorded(tmp_path):
                                     "photos/kitchen/2.jpg,KT\n")
     with pytest.warns(FrameSkippedWarning, match=r"manifest line 3 names a symbolic link"):
         assert len(load_manifest(tmp_path / "m.csv")) == 1
+
+
+def test_hidden_folders_and_files_are_no_rooms(tmp_path):
+    """A notebook's .ipynb_checkpoints/ inside the data became a room of that name;
+    hidden entries and __MACOSX/ are left out of an image folder."""
+    for room in ("kitchen", ".ipynb_checkpoints", "__MACOSX"):
+        (tmp_path / room).mkdir()
+        (tmp_path / room / "1.jpg").write_bytes(b"")
+    (tmp_path / "kitchen" / "._1.jpg").write_bytes(b"")
+    (tmp_path / "kitchen" / ".cache").mkdir()
+    (tmp_path / "kitchen" / ".cache" / "2.jpg").write_bytes(b"")
+    idx = load_image_folder(tmp_path)
+    assert idx["label"].tolist() == ["kitchen"] and idx.skipped == []
+    assert [s.rsplit("/", 1)[1] for s in idx["source"]] == ["1.jpg"]

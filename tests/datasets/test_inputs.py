@@ -89,3 +89,27 @@ def test_links_in_a_tar_and_links_to_nothing_are_skipped_frames(tmp_path):
     with pytest.raises(FileNotFoundError, match=r"b.jpeg: it is a symbolic link to"):
         load_inputs([str(folder / "b.jpeg")])
 
+
+
+def test_a_folder_s_unreadable_tars_are_recorded_and_tool_litter_left_out(tmp_path):
+    """predict FOLDER: a .tar that is empty or cut inside its first header was dropped
+    without a word (its frames missing from the answers); it is now a warning and a
+    record. Hidden folders and files (.ipynb_checkpoints/, macOS's ._ copies) and
+    __MACOSX/ are no frames; GIF and the other JPEG endings are read."""
+    good = tmp_path / "seq1_cloudy1.tar"
+    _sequence_tar(good)
+    (tmp_path / "seq1_night1.tar").write_bytes(b"")
+    (tmp_path / "seq1_sunny1.tar").write_bytes(good.read_bytes()[:300])
+    for folder in (".ipynb_checkpoints", "__MACOSX"):
+        (tmp_path / folder).mkdir()
+        (tmp_path / folder / "a.jpeg").write_bytes(jpeg_bytes(gray_of(1)))
+    (tmp_path / "._b.jpeg").write_bytes(b"\0\5\26\7")
+    (tmp_path / "c.jfif").write_bytes(jpeg_bytes(gray_of(2)))
+    (tmp_path / "d.jpe").write_bytes(jpeg_bytes(gray_of(3)))
+    with pytest.warns(FrameSkippedWarning, match="not a readable tar") as caught:
+        index = load_inputs([str(tmp_path)])
+    bad = sorted(r["source"].rsplit("/", 1)[1] for r in index.skipped)
+    assert bad == ["seq1_night1.tar", "seq1_sunny1.tar"] and len(caught) == 2
+    names = sorted(s.rsplit("/", 1)[1] for s in index["source"] if not s.endswith(".tar"))
+    assert names == ["c.jfif", "d.jpe"]
+    assert (index["source"] == str(good)).sum() == len(NAMES)

@@ -97,8 +97,8 @@ def fail(message: str, code: int = 1):
 # by train and evaluate.
 DataArgument = Annotated[Path, typer.Argument(
     help="COLD tree or tar, image folder with one folder per room (its train/ or eval/ "
-         "when it has both), CSV manifest, tinyfy store, ROS bag (.bag, .db3, .mcap, ROS 2 "
-         "bag folder) or folder of bags.")]
+         "when it has both; test/, val/ instead of eval/ too), CSV manifest, tinyfy "
+         "store, ROS bag (.bag, .db3, .mcap, ROS 2 bag folder) or folder of bags.")]
 TopicOption = Annotated[str | None, typer.Option(
     "--topic", help="ROS bags: the camera topic (needed when a bag has several).")]
 LabelsOption = Annotated[str | None, typer.Option(

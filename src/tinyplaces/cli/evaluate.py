@@ -40,7 +40,7 @@ def evaluate(
         "--max-runs", min=1, help="Draw at most this many runs with --plots.")] = 12,
     as_json: Annotated[bool, typer.Option("--json", help="Print JSON.")] = False,
 ):
-    """Evaluate MODEL on DATA (its eval/ when it has train/ and eval/).
+    """Evaluate MODEL on DATA (its eval/ when it has train/ and eval/; test/ or val/ too).
 
     Select the COLD runs to test on with --lab/--part/--sequence/--condition, so that the
     runs the model was trained on are left out. With --plots DIR, the figures of each

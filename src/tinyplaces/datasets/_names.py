@@ -12,8 +12,8 @@ import re
 
 import numpy as np
 
-__all__ = ["ROOM_NAMES", "canonical_lab", "parse_frame_name", "parse_sequence_name",
-           "room_category"]
+__all__ = ["ROOM_NAMES", "canonical_lab", "label_category", "parse_frame_name",
+           "parse_sequence_name", "room_category"]
 
 _NUM = r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?|[-+]?(?:nan|inf)"
 FRAME_NAME = re.compile(
@@ -83,24 +83,24 @@ def room_category(label):
 _COLD_LIKE = re.compile(r"^[0-9A-Z]+(?:-[AB])?$")   # 2PO1-A, CR, LAB: upper case
 
 
-def warn_merged_labels(labels, categories, where):
-    """Warn, naming them, where :func:`room_category` read distinct labels as one room
-    and they do not look like COLD's (upper case, e.g. ``2PO1-A`` and ``2PO2-A`` are both
-    the room ``2PO`` by design); a user's ``office1`` and ``office2`` became ``office``."""
-    groups = {}
-    for label, category in set(zip(labels, categories, strict=True)):
-        groups.setdefault(category, set()).add(label)
-    merged = sorted((c, sorted(ls)) for c, ls in groups.items()
-                    if len(ls) > 1 and not all(_COLD_LIKE.match(v) for v in ls))
-    if merged:
-        import warnings
+def label_category(label):
+    """The room of a label a user wrote (a manifest's, a bag's): its COLD room category
+    where it is a COLD label of one of COLD's rooms (:data:`ROOM_NAMES`), e.g. ``2PO1-A``
+    -> ``2PO``, ``CR-B`` -> ``CR``; otherwise the label itself (stripped), so that
+    ``office1`` and ``office2``, ``Room 101`` and ``Room 102``, ``R1`` and ``R2`` stay
+    distinct rooms. Accepts a string (returns a string) or an array of strings (returns
+    an array).
 
-        shown = "; ".join(f"{', '.join(map(repr, ls))} -> {c!r}" for c, ls in merged[:3])
-        more = f" (and {len(merged) - 3} more)" if len(merged) > 3 else ""
-        warnings.warn(f"{where}: distinct labels read as one room by COLD's rule (the "
-                      f"-A/-B part and trailing digits dropped): {shown}{more}. Give a "
-                      "'category' column to name the rooms yourself.", UserWarning,
-                      stacklevel=3)
+    >>> label_category("1PO2-B"), label_category("Room 101"), label_category("hall-b")
+    ('1PO', 'Room 101', 'hall-b')
+    """
+    if isinstance(label, str):
+        label = label.strip()
+        room = room_category(label)
+        return room if _COLD_LIKE.match(label) and room in ROOM_NAMES else label
+    labels = np.asarray(label)
+    return np.array([label_category(str(v)) for v in labels.ravel()],
+                    dtype=np.str_).reshape(labels.shape)
 
 
 def parse_frame_name(name):

@@ -16,28 +16,51 @@ import numpy as np
 from tinyplaces.datasets._index import COLUMNS, FrameIndex
 from tinyplaces.datasets._names import (
     CONDITION_NAME,
+    label_category,
     parse_frame_name,
     room_category,
-    warn_merged_labels,
 )
 from tinyplaces.datasets._sources import dangling_link, warn_skipped
 from tinyplaces.exceptions import InputError, InputNotFoundError
 
-__all__ = ["IMAGE_EXTENSIONS", "load_idol", "load_image_folder", "load_manifest"]
+__all__ = ["EVAL_SPLITS", "IMAGE_EXTENSIONS", "SPLIT_NAMES", "load_idol",
+           "load_image_folder", "load_manifest", "split_folders"]
 
-IMAGE_EXTENSIONS = (".jpeg", ".jpg", ".png", ".bmp", ".ppm", ".pgm", ".tif", ".tiff",
-                    ".webp")
+IMAGE_EXTENSIONS = (".jpeg", ".jpg", ".jpe", ".jfif", ".png", ".bmp", ".ppm", ".pgm",
+                    ".tif", ".tiff", ".webp", ".gif")
 _IDOL_ROBOTS = ("dumbo", "minnie")
+# A data set's split folders: train/ beside one of the evaluation splits (in the order
+# an evaluation takes the first that is there)
+EVAL_SPLITS = ("eval", "test", "val", "validation")
+SPLIT_NAMES = ("train", *EVAL_SPLITS)
+
+
+def split_folders(root):
+    """``(root/train, root/<evaluation split>)`` where ``root`` holds ``train/`` and one
+    of :data:`EVAL_SPLITS` (``eval/``, ``test/``, ``val/``, ``validation/``: the first
+    there), else None."""
+    root = Path(root).expanduser()
+    if not (root / "train").is_dir():
+        return None
+    held = next((root / e for e in EVAL_SPLITS if (root / e).is_dir()), None)
+    return None if held is None else (root / "train", held)
+
+
+def hidden(name):
+    """Whether a file or folder name is one that tools leave beside the data, not data:
+    hidden (``.ipynb_checkpoints``, ``.DS_Store``, macOS's ``._`` copies) or macOS's
+    archive folder ``__MACOSX``."""
+    return name.startswith(".") or name == "__MACOSX"
 
 
 def _walk_files(root):
     """All files under ``root``, as paths relative to it, in sorted (OS-independent)
-    order."""
+    order; hidden files and folders (:func:`hidden`) left out."""
     out = []
     for folder, dirs, files in os.walk(root):
-        dirs.sort()
+        dirs[:] = sorted(d for d in dirs if not hidden(d))
         rel = Path(folder).relative_to(root)
-        out += [rel / f for f in sorted(files)]
+        out += [rel / f for f in sorted(files) if not hidden(f)]
     return out
 
 
@@ -154,7 +177,10 @@ def load_image_folder(root, extensions=IMAGE_EXTENSIONS):
         photos have no time order: each frame is its own sequence (``sequence_id`` =
         its path relative to ``root``), so ``lengths()`` is all ones. Images directly
         in ``root``, and symbolic links to nothing, are skipped with a warning and
-        recorded.
+        recorded. Hidden files and folders (``.ipynb_checkpoints/``, macOS's ``._``
+        copies) and ``__MACOSX/`` are not data and are left out. A root of split
+        folders (``train/``, ``test/``, ... each holding room folders) is refused: its
+        rooms would be the splits.
 
     Examples
     --------
@@ -188,6 +214,14 @@ def load_image_folder(root, extensions=IMAGE_EXTENSIONS):
     if not rows:
         raise InputError(f"No images found in class folders under {root}. Expected "
                          f"{layout}.")
+    splits = sorted({r["label"] for r in rows})
+    if set(splits) <= set(SPLIT_NAMES) and all(
+            len(Path(r["sequence_id"]).parts) > 2 for r in rows):
+        # root/train/<room>/..., root/test/<room>/...: the "rooms" would be the splits
+        raise InputError(f"{root} holds the split folders {', '.join(splits)}, each with "
+                         f"folders inside, not one folder per room: give one split (e.g. "
+                         f"{root / splits[-1]}). tinyplaces train and evaluate read a "
+                         "folder with train/ and eval/, test/ or val/ themselves.")
     warn_skipped(skipped)
     return _from_rows(rows, skipped)
 
@@ -216,11 +250,12 @@ def load_manifest(csv_path):
         Sequences in the order they first appear, frames sorted by ``timestamp``
         within each (stable; file order without a timestamp). ``sequence_id`` is
         ``<lab>/<sequence>`` (``<sequence>`` without a lab); without a ``sequence``
-        column every frame is its own sequence. ``category`` defaults to
-        :func:`room_category` of the label. Rows with an empty label, a missing file
-        or an unreadable number are skipped with a warning and recorded (with their
-        line), and so is a row that lists a frame (path and member) listed before with
-        the same label: the first is kept.
+        column every frame is its own sequence. ``category`` defaults to the label's
+        COLD room where it is a COLD label (``2PO1-A`` -> ``2PO``), else the label
+        itself (:func:`~tinyplaces.datasets._names.label_category`). Rows with an empty
+        label, a missing file or an unreadable number are skipped with a warning and
+        recorded (with their line), and so is a row that lists a frame (path and
+        member) listed before with the same label: the first is kept.
 
     Raises
     ------
@@ -294,7 +329,7 @@ def load_manifest(csv_path):
             continue
         for name in ("lab", "part", "condition", "sequence", "category"):
             row[name] = (line.get(name) or "").strip()
-        row["category"] = row["category"] or room_category(label)
+        row["category"] = row["category"] or label_category(label)
         if "sequence" in header:
             row["sequence_id"] = (f"{row['lab']}/{row['sequence']}" if row["lab"]
                                   else row["sequence"])
@@ -313,7 +348,4 @@ def load_manifest(csv_path):
     ts = np.where(np.isnan(ts), np.inf, ts)
     order = sorted(range(len(rows)), key=lambda i: (first[rows[i]["sequence_id"]], ts[i]))
     warn_skipped(skipped)
-    if "category" not in header:   # the rooms read from the labels by COLD's rule
-        warn_merged_labels([r["label"] for r in rows], [r["category"] for r in rows],
-                           f"The manifest {csv_path}")
     return _from_rows([rows[i] for i in order], skipped)

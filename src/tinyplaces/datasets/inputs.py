@@ -29,6 +29,7 @@ from tinyplaces.datasets._sources import (
 from tinyplaces.datasets.cold import NoColdSequencesError, load_cold, read_places_lst
 from tinyplaces.datasets.folders import (
     IMAGE_EXTENSIONS,
+    hidden,
     load_image_folder,
     load_manifest,
 )
@@ -199,7 +200,9 @@ def load_inputs(inputs, *, topic=None):
     is one sequence, its camera topic's frames (``topic``, needed when it has several) in
     header-stamp order; a folder holding bags and no images is read as its bags (in one
     that holds both, the bags are left out with a warning: a simulated world's bags are
-    copies of its images).
+    copies of its images). In a folder, a ``.tar`` that cannot be read as one is skipped
+    with a warning and recorded; hidden files and folders and ``__MACOSX/`` are not
+    frames and are left out.
     """
     def is_image(name):
         return Path(name).suffix.lower() in IMAGE_EXTENSIONS
@@ -225,6 +228,8 @@ def load_inputs(inputs, *, topic=None):
         if p.is_dir():
             files, tars, links = [], [], []
             for f in p.rglob("*"):
+                if any(hidden(part) for part in f.relative_to(p).parts):
+                    continue                   # .ipynb_checkpoints/, ._x.jpg, __MACOSX/
                 if is_image(f.name) and (f.is_file() or dangling_link(f)):
                     files.append(f.as_posix())  # a link to nothing: a skipped frame
                 elif f.is_file() and f.suffix.lower() == ".tar" and tarfile.is_tarfile(f):
@@ -232,6 +237,11 @@ def load_inputs(inputs, *, topic=None):
                 elif f.suffix.lower() == ".tar" and dangling_link(f):
                     links.append({"source": str(f), "member": "",
                                   "reason": f"{dangling_link(f)}: not read"})
+                elif f.is_file() and f.suffix.lower() == ".tar":   # empty, cut, not a tar
+                    links.append({"source": str(f), "member": "",
+                                  "reason": "not a readable tar (empty, cut off inside its "
+                                            "first header, or not a tar): its frames, if "
+                                            "any, are not read"})
             warn_skipped(links, stacklevel=3)
             if links:
                 parts.append(FrameIndex(skipped=links))

@@ -32,7 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from tinyplaces.datasets._index import FrameIndex
-from tinyplaces.datasets._names import room_category, warn_merged_labels
+from tinyplaces.datasets._names import label_category
 from tinyplaces.datasets._sources import warn_skipped
 from tinyplaces.datasets.rosimage import (
     COMPRESSED_TYPE,
@@ -372,7 +372,8 @@ def load_rosbag(path, topic=None, labels=None, *, max_gap=None):
     FrameIndex
         One row per camera message in header-stamp order (the bag's time when a stamp is
         zero): ``source`` the bag, ``member`` ``<topic>@<bag time ns>``, ``timestamp``
-        the header stamp (s), ``label`` / ``category`` the room, ``sequence`` the bag's
+        the header stamp (s), ``label`` the room as labelled, ``category`` its COLD room
+        where it is a COLD label (``2PO1-A`` -> ``2PO``; else the label), ``sequence`` the bag's
         name (``<name>/<k>`` after gaps), ``sequence_id`` ``<bag>::<topic>`` (``#<k>``
         after gaps), ``x``, ``y``, ``heading`` from the bag's PoseStamped topic when it
         has exactly one. A message that does not deserialize is skipped and recorded
@@ -453,8 +454,7 @@ def load_rosbag(path, topic=None, labels=None, *, max_gap=None):
         skipped += [{"source": source, "member": members[i], "timestamp": float(stamps[i]),
                      "reason": no_label} for i in np.flatnonzero(~keep)]
     keep_i = np.flatnonzero(keep)
-    category = room_category(label_of[keep_i]) if len(keep_i) else np.array([], np.str_)
-    warn_merged_labels(label_of[keep_i].tolist(), category.tolist(), f"The bag {source}")
+    category = label_category(label_of[keep_i]) if len(keep_i) else np.array([], np.str_)
     index = FrameIndex({
         "source": [source] * len(keep_i),
         "member": [members[i] for i in keep_i],
