@@ -167,8 +167,12 @@ def evaluate_model(model_path, data, *, threshold=None, labs=None, parts=None,
                                   conditions=conditions, cache=cache, topic=topic,
                                   labels=labels)
     y = _labels(index)
+    if not len(y):
+        first = f", e.g. {index.skipped[0]['reason']}" if index.skipped else ""
+        raise InputError(f"{path} has no frame to evaluate ({len(index.skipped)} skipped"
+                         f"{first}).")
     known = np.isin(y, rec.classes_)
-    if len(y) and not known.any():
+    if not known.any():
         raise InputError(f"{path} shares no room with the model: the data has "
                          f"{', '.join(sorted(set(y.tolist())))}; the model knows "
                          f"{', '.join(map(str, rec.classes_))}.")

@@ -314,3 +314,13 @@ def test_evaluate_plots_mistakes_and_data_without_time_order(  # noqa: F811
     assert result.exit_code == 0, result.output
     out = json.loads(result.stdout)
     assert out["plots"] == [] and "no time order" in out["plots_notes"][0]
+
+
+def test_evaluate_on_frames_all_unreadable_says_so(model, tmp_path):  # noqa: F811
+    """Every frame skipped: the error was an internal one about empty arrays."""
+    for n in "ab":
+        (tmp_path / f"{n}.jpg").write_bytes(b"")
+    (tmp_path / "m.csv").write_text("path,label\na.jpg,CR\nb.jpg,KT\n")
+    result = runner.invoke(app, ["evaluate", str(model), str(tmp_path / "m.csv")])
+    assert result.exit_code == 1, result.output
+    assert "has no frame to evaluate (2 skipped, e.g." in result.output

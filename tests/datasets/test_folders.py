@@ -223,3 +223,27 @@ def test_hidden_folders_and_files_are_no_rooms(tmp_path):
     idx = load_image_folder(tmp_path)
     assert idx["label"].tolist() == ["kitchen"] and idx.skipped == []
     assert [s.rsplit("/", 1)[1] for s in idx["source"]] == ["1.jpg"]
+
+
+def test_manifest_rows_that_do_not_parse_are_skipped_not_relabelled(tmp_path):
+    """An unquoted comma gave 'office' for 'office, 2nd floor' (the rest thrown away), an
+    unclosed quote swallowed the next row into a label with a line break; both rows are
+    now skipped and recorded. A file that is not UTF-8 is an error naming it."""
+    (tmp_path / "img").mkdir()
+    for n in "abcd":
+        (tmp_path / "img" / f"{n}.jpg").write_bytes(b"")
+    (tmp_path / "m.csv").write_text('path,label\nimg/a.jpg,office, 2nd floor\n'
+                                    'img/b.jpg,kitchen\nimg/c.jpg,"corridor\n'
+                                    'img/d.jpg,corridor\n')
+    with pytest.warns(FrameSkippedWarning) as caught:
+        idx = load_manifest(tmp_path / "m.csv")
+    assert idx["label"].tolist() == ["kitchen"]
+    reasons = [r["reason"] for r in idx.skipped]
+    assert "line 2 has 3 fields, its header 2" in reasons[0]
+    assert "line break" in reasons[1] and len(caught) == 2
+    (tmp_path / "dir.csv").write_text("path,label\nimg,kitchen\nimg/a.jpg,kitchen\n")
+    with pytest.warns(FrameSkippedWarning, match="line 2 names a folder, not an image"):
+        assert len(load_manifest(tmp_path / "dir.csv")) == 1
+    (tmp_path / "latin.csv").write_bytes("path,label\nimg/a.jpg,Küche\n".encode("latin-1"))
+    with pytest.raises(InputError, match=r"latin.csv is not UTF-8 text \(byte 22"):
+        load_manifest(tmp_path / "latin.csv")

@@ -113,3 +113,10 @@ def test_a_folder_s_unreadable_tars_are_recorded_and_tool_litter_left_out(tmp_pa
     names = sorted(s.rsplit("/", 1)[1] for s in index["source"] if not s.endswith(".tar"))
     assert names == ["c.jfif", "d.jpe"]
     assert (index["source"] == str(good)).sum() == len(NAMES)
+
+
+def test_a_tar_given_by_name_that_cannot_be_read_says_so(tmp_path):
+    path = tmp_path / "seq1_cloudy1.tar"
+    path.write_bytes(b"")
+    with pytest.raises(ValueError, match="seq1_cloudy1.tar is not a readable tar"):
+        load_inputs([str(path)])

@@ -102,6 +102,10 @@ def test_gaps_and_stamps_going_back_start_a_new_run(run):
     assert [r.decision for r in got] == want.tolist()
     with pytest.raises(InputError, match="max_gap"):
         OnlineRecognizer(model, max_gap=-1)
+    online = OnlineRecognizer(model)
+    for stamp in ("8", float("nan"), True):   # a string failed in a comparison, NaN passed
+        with pytest.raises(InputError, match="stamp must be the frame's time"):
+            online.step(paths[0], stamp)
 
 
 def test_a_corrupt_frame_is_skipped_and_the_filter_passes_over_it(run):

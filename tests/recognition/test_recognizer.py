@@ -151,6 +151,27 @@ def test_image_paths_give_the_same_answers(fitted, tmp_path):
     np.testing.assert_allclose(rec.predict_proba(rows), rec.predict_proba(tiny))
 
 
+def test_no_frames_give_no_answers_from_every_method(fitted):
+    """predict([]) said "probabilities must be a non-empty 2-D array" and is_novel([])
+    named the novelty statistics, where predict_proba([]) gave (0, k): every method now
+    answers an empty array of its kind. decide() refuses NaN probabilities (their max is
+    below no threshold: every such frame was 'unknown')."""
+    from tinyplaces.recognition import decide
+
+    rec, X, _ = fitted
+    none = X[:0]
+    k = len(rec.classes_)
+    assert rec.predict_proba(none).shape == rec.predict_sequence_proba(none).shape == (0, k)
+    for kw in ({}, {"novelty": True}, {"temporal": True, "novelty": True},
+               {"threshold": None}):
+        out = rec.predict(none, **kw)
+        assert out.shape == (0,) and out.dtype == rec.predict(X[:3], **kw).dtype
+    assert rec.is_novel(none).shape == rec.novelty_score(none).shape == (0,)
+    assert rec.predict([]).shape == (0,)
+    with pytest.raises(ValueError, match=r"must be finite; frame 1 holds \[nan, 0.5\]"):
+        decide([[0.5, 0.5], [np.nan, 0.5]], ["CR", "KT"])
+
+
 def test_errors_name_the_problem():
     X, y = rooms_data(5)
     with pytest.raises(NotFittedError):
@@ -161,6 +182,34 @@ def test_errors_name_the_problem():
         PlaceRecognizer(**SMALL).fit(X, y[:-1])
     with pytest.raises(ValueError, match="head"):
         PlaceRecognizer(head="tree").fit(X, y)
+    with pytest.raises(ValueError, match="calibration='temperature' scales the softmax"):
+        PlaceRecognizer(head="svm", calibration="temperature", **SMALL).fit(X, y)
+
+
+@pytest.mark.parametrize("bad,match", [
+    ("unknown", "room 'unknown', which is what the recognizer answers"),
+    ("novel", "room 'novel', which is what the recognizer answers"),
+    ("CR ", "label 'CR ': a room label must not be empty, padded"),
+    ("", "label '': a room label must not be empty"),
+    ("CR\nPA", "control characters"),
+    (None, "mixes labels of the types NoneType, str"),
+    (3, "mixes labels of the types int, str"),
+])
+def test_labels_the_answers_would_confuse_are_refused(bad, match):
+    """A room named 'unknown' (or 'novel') was learned: its frames and the rejected ones
+    got one answer. 'CR ' and 'CR' were two rooms; None or a number among strings gave a
+    bare TypeError."""
+    X, y = rooms_data(5)
+    y = np.asarray(y, dtype=object)
+    y[0] = bad
+    with pytest.raises(ValueError, match=match):
+        PlaceRecognizer(**SMALL).fit(X, y)
+    with pytest.raises(ValueError, match="no label"):
+        PlaceRecognizer(**SMALL).fit(X[:0], y[:0])
+    # the names are the recognizer's own: other answers free the name for a room
+    y[0] = "unknown"
+    with pytest.raises(ValueError, match="one label per image"):   # checked past the name
+        PlaceRecognizer(unknown_label="uncertain", **SMALL).fit(X, y[:-1])
 
 
 def test_labels_lengths_and_settings_are_checked_before_any_work(monkeypatch):

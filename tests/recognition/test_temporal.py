@@ -144,5 +144,11 @@ def test_novel_frames_only_predict_brute_force_and_online():
     hmm.reset()
     online = [hmm.update(p, novel=bool(n)) for p, n in zip(P, novel, strict=True)]
     np.testing.assert_allclose(online, got, rtol=1e-12)
+    hmm.reset()
+    online = [hmm.update(p, novel=n) for p, n in zip(P, novel, strict=True)]   # np.bool_
+    np.testing.assert_allclose(online, got, rtol=1e-12)
+    for flag in ("False", 1, None):    # "False" is truthy: it was a novel frame
+        with pytest.raises(ValueError, match="novel must be True or False"):
+            hmm.update(P[0], novel=flag)
     with pytest.raises(ValueError, match="one entry per frame"):
         hmm.predict_proba(P, novel=novel[:3])

@@ -253,15 +253,16 @@ def load_manifest(csv_path):
         column every frame is its own sequence. ``category`` defaults to the label's
         COLD room where it is a COLD label (``2PO1-A`` -> ``2PO``), else the label
         itself (:func:`~tinyplaces.datasets._names.label_category`). Rows with an empty
-        label, a missing file or an unreadable number are skipped with a warning and
+        label, a missing file, an unreadable number, more fields than the header or a
+        label holding a line break (a quote not closed) are skipped with a warning and
         recorded (with their line), and so is a row that lists a frame (path and
         member) listed before with the same label: the first is kept.
 
     Raises
     ------
     ValueError
-        The manifest lacks a column, lists no usable frame, or gives one frame two
-        labels (the message names both lines).
+        The manifest is not UTF-8 CSV, lacks a column, lists no usable frame, or gives
+        one frame two labels (the message names both lines).
 
     Examples
     --------
@@ -275,16 +276,23 @@ def load_manifest(csv_path):
     csv_path = Path(csv_path).expanduser()
     if not csv_path.is_file():
         raise InputNotFoundError(f"No manifest at {csv_path}.")
-    with open(csv_path, newline="", encoding="utf-8-sig") as fh:
-        reader = csv.DictReader(fh)
-        header = [h.strip() for h in (reader.fieldnames or [])]
-        missing = [c for c in ("path", "label") if c not in header]
-        if missing:
-            raise InputError(f"The manifest {csv_path} lacks the column(s) {missing}; "
-                             f"expected a CSV header with path,label and optionally "
-                             f"sequence,timestamp; got {header}.")
-        reader.fieldnames = header
-        lines = list(reader)
+    try:
+        with open(csv_path, newline="", encoding="utf-8-sig") as fh:
+            reader = csv.DictReader(fh)
+            header = [h.strip() for h in (reader.fieldnames or [])]
+            missing = [c for c in ("path", "label") if c not in header]
+            if missing:
+                raise InputError(f"The manifest {csv_path} lacks the column(s) {missing}; "
+                                 f"expected a CSV header with path,label and optionally "
+                                 f"sequence,timestamp; got {header}.")
+            reader.fieldnames = header
+            lines = list(reader)
+    except UnicodeDecodeError as exc:
+        raise InputError(f"The manifest {csv_path} is not UTF-8 text (byte {exc.start}: "
+                         f"{exc.reason}); save it as UTF-8 CSV.") from None
+    except csv.Error as exc:
+        raise InputError(f"The manifest {csv_path} is not a CSV file that can be read "
+                         f"(line {reader.line_num}: {exc}).") from None
     base = csv_path.parent
     rows, skipped = [], []
     kept = {}  # (source, member) -> (line, label) of the row kept for it
@@ -294,6 +302,16 @@ def load_manifest(csv_path):
         member = (line.get("member") or "").strip()
         source = str((base / raw_path).resolve()) if raw_path else str(csv_path)
         rec = {"source": source, "member": member, "line": number}
+        if None in line:   # csv.DictReader's key for the fields beyond the header's
+            skipped.append({**rec, "reason": f"manifest line {number} has "
+                                             f"{len(header) + len(line[None])} fields, its "
+                                             f"header {len(header)} (a comma not quoted?)"})
+            continue
+        if not label.isprintable():
+            skipped.append({**rec, "reason": f"manifest line {number}: the label {label!r} "
+                                             "holds a line break or control character (a "
+                                             "quote not closed?)"})
+            continue
         if not raw_path or not label:
             skipped.append({**rec, "reason": f"manifest line {number} has an empty "
                                              f"{'path' if not raw_path else 'label'}"})
@@ -313,8 +331,9 @@ def load_manifest(csv_path):
             skipped.append({**rec, "reason": f"manifest line {number} names {link}"})
             continue
         if not Path(source).is_file():
-            skipped.append({**rec, "reason": f"manifest line {number} names a missing "
-                                             "file"})
+            what = "a folder, not an image file" if Path(source).is_dir() else \
+                "a missing file"
+            skipped.append({**rec, "reason": f"manifest line {number} names {what}"})
             continue
         row = {"source": source, "member": member, "label": label}
         try:

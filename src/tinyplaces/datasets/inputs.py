@@ -263,6 +263,9 @@ def load_inputs(inputs, *, topic=None):
                 parts += _tar_frames(t, is_image, kinds)
             continue
         if not tarfile.is_tarfile(p):
+            if p.suffix.lower() == ".tar":
+                raise InputError(f"{p} is not a readable tar (empty, cut off inside its "
+                                 "first header, or not a tar at all).")
             raise InputError(f"{p} is neither an image file ({kinds}), a folder, a tar of "
                              "images, nor a ROS bag.")
         parts += _tar_frames(p, is_image, kinds)

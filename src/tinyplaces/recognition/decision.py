@@ -29,14 +29,18 @@ __all__ = ["DEFAULT_THRESHOLD", "accuracy", "accuracy_coverage_curve", "check_th
 DEFAULT_THRESHOLD = 0.55
 
 
-def _check_proba(proba, classes=None):
+def _check_proba(proba, classes=None, allow_empty=False):
     proba = np.asarray(proba, dtype=np.float64)
-    if proba.ndim != 2 or proba.shape[0] == 0:
+    if proba.ndim != 2 or (proba.shape[0] == 0 and not allow_empty):
         raise InputError(f"probabilities must be a non-empty 2-D array (n_frames, n_classes);"
                          f" got shape {proba.shape}.")
     if classes is not None and len(classes) != proba.shape[1]:
         raise InputError(f"probabilities have {proba.shape[1]} columns but there are "
                          f"{len(classes)} classes.")
+    if not np.isfinite(proba).all():   # a NaN row's max is below no threshold: "unknown"
+        row = int(np.flatnonzero(~np.isfinite(proba).all(axis=1))[0])
+        raise InputError(f"probabilities must be finite; frame {row} holds "
+                         f"{proba[row].tolist()}.")
     return proba
 
 
@@ -79,9 +83,9 @@ def decide(proba, classes, threshold=DEFAULT_THRESHOLD, unknown_label="unknown")
     ['CR', 'unknown']
     """
     classes = np.asarray(classes)
-    proba = _check_proba(proba, classes)
+    proba = _check_proba(proba, classes, allow_empty=True)   # no frames: no decisions
     threshold = check_threshold(threshold)
-    labels = classes[proba.argmax(axis=1)]
+    labels = classes[proba.argmax(axis=1)] if len(proba) else classes[:0]
     if threshold is None:
         return labels
     if classes.dtype.kind not in "US":   # numbers and the unknown label side by side

@@ -705,7 +705,7 @@ class NoveltyDetector(BaseEstimator):
         # a detector saved before the later statistics existed also scores the matrices
         # of its day (their first columns are today's)
         need = len(self.center_) if fitted and hasattr(self, "center_") else len(STATISTICS)
-        if (S.ndim != 2 or S.shape[0] == 0 or S.shape[1] < need
+        if (S.ndim != 2 or (S.shape[0] == 0 and not fitted) or S.shape[1] < need
                 or (S.shape[1] != len(STATISTICS) and S.shape[1] != need)):
             raise InputError(f"novelty statistics must be a non-empty array (n_frames, "
                              f"{len(STATISTICS)}) from novelty_statistics; got shape "

@@ -20,6 +20,8 @@ one) only hands messages to :meth:`FrameWorker.submit` and publishes what its
 
 import copy
 import json
+import math
+import numbers
 import threading
 import time
 
@@ -192,6 +194,10 @@ class OnlineRecognizer:
             over it).
         """
         _check_frame(frame)
+        if stamp is not None and (isinstance(stamp, bool) or not isinstance(
+                stamp, numbers.Real) or not math.isfinite(stamp)):
+            raise InputError(f"stamp must be the frame's time in seconds (a finite number) "
+                             f"or None; got {stamp!r}.")
         if stamp is not None and self._last_stamp is not None and (
                 stamp < self._last_stamp
                 or (self.max_gap is not None and stamp - self._last_stamp > self.max_gap)):

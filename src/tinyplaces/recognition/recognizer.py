@@ -476,6 +476,10 @@ class PlaceRecognizer(ClassifierMixin, TransformerMixin, BaseEstimator):
         if self.features == "cnn" and self.head != "softmax":
             raise InputError(f"features='cnn' needs head='softmax' (the network ends in its "
                              f"own softmax); got head={self.head!r}.")
+        if self.calibration == "temperature" and self.head != "softmax":
+            raise InputError("calibration='temperature' scales the softmax's probabilities; "
+                             "head='svm' gives margins, not probabilities: use "
+                             "calibration='none' or head='softmax'.")
         # before the frames are decoded and the novelty model's DBNs learned
         if self.features == "cnn":
             from tinyplaces.recognition.cnn import import_torch
@@ -774,18 +778,39 @@ class PlaceRecognizer(ClassifierMixin, TransformerMixin, BaseEstimator):
                                       np.searchsorted(head.classes_, y[held]))
         return head, ts.temperature_
 
-    @staticmethod
-    def _check_labels(y):
+    def _check_labels(self, y):
         """``y`` as a 1-D array of at least two rooms (a column vector is raveled, with
-        scikit-learn's DataConversionWarning)."""
+        scikit-learn's DataConversionWarning), none of them a name the answers use for
+        something else (``unknown_label``, ``novelty_label``), empty, or padded with
+        spaces."""
         if y is None:
             raise InputError("PlaceRecognizer requires y to be passed, but the target y is "
                              "None: give one room label per image.")
         y = column_or_1d(y, warn=True)
-        rooms = np.unique(y)
+        if len(y) == 0:
+            raise InputError("PlaceRecognizer needs frames to learn from: y holds no label "
+                             "(no frame was given, or every frame was skipped).")
+        try:
+            rooms = np.unique(y)
+        except TypeError:   # None beside strings, numbers beside strings: no order
+            kinds = sorted({type(v).__name__ for v in y})
+            raise InputError(f"y mixes labels of the types {', '.join(kinds)}; give one room "
+                             "label per image, all strings (or all numbers).") from None
         if len(rooms) < 2:
             raise InputError(f"PlaceRecognizer needs at least 2 classes (rooms) to learn; y "
                              f"holds only one class: {rooms.tolist()}.")
+        texts = [v for v in rooms.tolist() if isinstance(v, str)]
+        reserved = [v for v in texts if v in (self.unknown_label, self.novelty_label)]
+        if reserved:
+            raise InputError(f"y names a room {reserved[0]!r}, which is what the recognizer "
+                             "answers for a frame it rejects (unknown_label="
+                             f"{self.unknown_label!r}, novelty_label={self.novelty_label!r})"
+                             ": rename that room, or set those labels to other names.")
+        bad = [v for v in texts if v != v.strip() or not v or not v.isprintable()]
+        if bad:
+            raise InputError(f"y holds the label {bad[0]!r}: a room label must not be empty, "
+                             "padded with spaces or hold control characters (tabs, line "
+                             "breaks); strip the labels.")
         return y
 
     # -- inference ----------------------------------------------------------------------

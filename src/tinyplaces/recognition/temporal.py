@@ -306,6 +306,9 @@ class HMMFilter(BaseEstimator):
         ndarray of shape (n_classes,)
             ``P(room_t | frames_1..t)``.
         """
+        if not isinstance(novel, (bool, np.bool_)):   # "False" is truthy: a novel frame
+            raise InputError(f"novel must be True or False (the frame's is_novel); got "
+                             f"{novel!r}.")
         e = self._emissions(np.asarray(p, dtype=np.float64).reshape(1, -1))[0]
         if novel:
             e = np.ones_like(e)
