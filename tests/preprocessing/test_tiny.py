@@ -263,6 +263,25 @@ def test_corrupt_frames_raise_or_skip(tmp_path):
     assert Path(t.skipped_[1]["source"]) == garbage
 
 
+def test_frames_smaller_than_a_tiny_image_are_no_frames(tmp_path):
+    """A 4000 x 3 image was reduced from its 4 x 3 centre (each tiny pixel an eighth of
+    a pixel) and answered a room; a 1 x 1 image too. Under 32 x 24 pixels of 4:3 centre
+    a file is skipped with the reason, an array refused; 32 x 24 itself is a frame."""
+    rng = np.random.default_rng(0)
+    sizes = {"wide.png": (4000, 3), "one.png": (1, 1), "ok.png": (32, 24),
+             "tall.png": (20, 600)}
+    for name, (w, h) in sizes.items():
+        Image.fromarray(rng.integers(0, 256, (h, w)).astype(np.uint8)).save(tmp_path / name)
+    t = TinyImages(on_error="skip")
+    with pytest.warns(FrameSkippedWarning, match="smaller than a 32 x 24 tiny image"):
+        X = t.transform([str(tmp_path / n) for n in sizes])
+    assert X.shape == (1, 768) and [s["position"] for s in t.skipped_] == [0, 1, 3]
+    assert t.skipped_[0]["reason"].startswith("the image is 4000 x 3 pixels: its centred "
+                                              "4:3 part (4 x 3)")
+    with pytest.raises(ValueError, match=r"20 x 600 pixels: its centred 4:3 part \(20 x 15"):
+        TinyImages().transform([np.zeros((600, 20), np.uint8)])
+
+
 # -- bit depth: 16-bit, "I" and "F" images are scaled, not clipped at 255 ----------------
 
 

@@ -135,6 +135,12 @@ def tiny_from_array(gray, box=None):
         raise InputError(f"tiny_from_array expects a 2-D gray image; got shape {gray.shape}.")
     h, w = gray.shape
     x0, y0, bw, bh = crop_box(w, h) if box is None else box
+    if bw < WIDTH - 1e-9 or bh < HEIGHT - 1e-9:
+        # each tiny pixel would be a fraction of one pixel: a mosaic of a few pixels,
+        # which the classifier answers like any frame
+        raise InputError(f"the image is {w} x {h} pixels: its centred 4:3 part "
+                         f"({bw:g} x {bh:g}) is smaller than a {WIDTH} x {HEIGHT} tiny "
+                         "image, so it holds too little of a camera frame to recognize.")
     wy = area_weights(h, HEIGHT, y0, bh)  # (24, h)
     wx = area_weights(w, WIDTH, x0, bw)  # (32, w)
     return wy @ gray.astype(np.float32) @ wx.T  # (24, 32)
@@ -478,6 +484,8 @@ def tiny_chunk(items, fast=True):
             try:
                 out[i] = _decode_tiny(data, fast)
                 continue
+            except InputError as exc:   # decoded, but no frame to recognize: say why
+                error = str(exc).rstrip(".")
             except Exception as exc:  # noqa: BLE001 (see docstring)
                 error = f"cannot decode: {type(exc).__name__}: {_reason(exc)}"
         errors.append((i, error))

@@ -161,9 +161,10 @@ class TinyImages(TransformerMixin, BaseEstimator):
 
     Each frame is decoded, converted to grayscale (ITU-R 601-2 luma; images of 16 bits
     are scaled to 8-bit units, not clipped), centre-cropped to 4:3 when its aspect
-    differs (the widest centred 4:3 box; a 640x480 COLD frame is kept whole) and
-    area-averaged to width 32 x height 24, then rounded to 8 bits like the tiny-image
-    store, so frames and a store of them give identical arrays. JPEGs are decoded at
+    differs (the widest centred 4:3 box; a 640x480 COLD frame is kept whole; a box under
+    32 x 24 pixels is no frame: a file is skipped or refused as ``on_error`` says, an
+    array refused) and area-averaged to width 32 x height 24, then rounded to 8 bits like
+    the tiny-image store, so frames and a store of them give identical arrays. JPEGs are decoded at
     reduced scale by libjpeg (see :mod:`tinyplaces.preprocessing.tiny`). Frames that
     are already decoded (a camera driver's arrays) are reduced exactly as the same
     frame saved as a lossless 8-bit file (PNG) would be.
