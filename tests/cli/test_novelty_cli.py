@@ -1,5 +1,6 @@
-"""The novelty decision on the command line: predict answers 'novel' for a blinded, dark
-or 1x1 frame, evaluate reports the false-novel rate, train --calibration temperature."""
+"""The novelty decision on the command line: predict answers 'novel' for a blinded or
+dark frame (and skips a 1x1 image, no frame: too small for a tiny image), evaluate
+reports the false-novel rate, train --calibration temperature."""
 
 import csv
 import io
@@ -29,16 +30,22 @@ def test_predict_answers_novel_for_faulty_frames(model, tiny_world, tmp_path):  
     normal = sorted(tiny_world.rglob("*.jpeg"))[:3]
     out = runner.invoke(app, ["predict", str(model), *map(str, files + normal)])
     assert out.exit_code == 0, out.output
-    rows = list(csv.reader(io.StringIO(out.output)))
+    assert "one_pixel.png: the image is 1 x 1 pixels" in out.output   # the warning, why
+    table = "".join(line for line in io.StringIO(out.output) if not line.startswith("warn"))
+    rows = list(csv.reader(io.StringIO(table)))
     rec = load(model)
-    assert [r[-2] for r in rows[1:4]] == ["novel"] * 3 and [r[-1] for r in rows[1:4]] == [
-        "0"] * 3
-    scores = rec.novelty_score([str(f) for f in files + normal])
-    np.testing.assert_allclose([float(r[-3]) for r in rows[1:]], scores, atol=1e-3)
-    assert (scores[:3] > rec.novelty_threshold_).all()
+    # files sorted: black, one_pixel, white
+    assert [r[-2] for r in rows[1:4]] == ["novel", "skipped", "novel"]
+    assert [r[-1] for r in rows[1:4]] == ["0"] * 3
+    frames = [str(f) for f in files + normal if f.name != "one_pixel.png"]
+    scores = rec.novelty_score(frames)
+    np.testing.assert_allclose([float(r[-3]) for r in rows[1:] if r[-2] != "skipped"],
+                               scores, atol=1e-3)
+    assert (scores[:2] > rec.novelty_threshold_).all()
     off = runner.invoke(app, ["predict", str(model), *map(str, files), "--no-novelty",
                               "--format", "jsonl"])
-    lines = [json.loads(x) for x in off.output.splitlines()]
+    lines = [json.loads(x) for x in off.output.splitlines() if not x.startswith("warn")]
+    assert len(lines) == 3 and lines[1]["decision"] == "skipped"
     assert all(line["decision"] != "novel" and line["novelty"] is None for line in lines)
 
 
