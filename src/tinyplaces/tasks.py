@@ -17,6 +17,7 @@ import numpy as np
 
 from tinyplaces._atomic import check_output
 from tinyplaces.datasets import load_inputs, run_lengths
+from tinyplaces.datasets.inputs import NOT_READ
 from tinyplaces.exceptions import InputError, InputNotFoundError
 from tinyplaces.preprocessing.cache import load_tiny
 from tinyplaces.recognition.decision import (
@@ -239,7 +240,8 @@ def predict_frames(model_path, inputs, *, threshold=None, temporal=False, novelt
 
     A frame that cannot be read or decoded is not a crash: it warns
     (``FrameSkippedWarning``) and yields ``decision="skipped"``, None probabilities,
-    ``accepted=False`` and its ``error``; the temporal filter passes over it. With an SVM
+    ``accepted=False`` and its ``error``; the temporal filter passes over it. So does a
+    tar in a folder that cannot be read at all (first, one row for the tar). With an SVM
     model the probabilities are None and every frame is accepted (``threshold`` and
     ``temporal`` are errors).
     """
@@ -285,6 +287,11 @@ def predict_frames(model_path, inputs, *, threshold=None, temporal=False, novelt
     if n_good:
         decisions = mark_novel(decisions, novel, rec.novelty_label)
     row_of = {int(i): k for k, i in enumerate(good)}
+    for skip in index.skipped:   # a whole file not read (a tar): no frame row of its own
+        if not skip.get("member") and skip["reason"].endswith(NOT_READ):
+            yield {"frame": str(skip["source"]), "probabilities": dict.fromkeys(classes),
+                   "novelty": None, "decision": "skipped", "accepted": False,
+                   "error": skip["reason"]}
     for i, (src, mem) in enumerate(zip(index["source"], index["member"], strict=True)):
         name = f"{src}::{mem}" if mem else str(src)
         if i in bad:

@@ -76,6 +76,26 @@ def test_predict_skips_a_corrupt_frame(model, tiny_world, tmp_path):  # noqa: F8
     assert lines[0]["error"]
 
 
+def test_predict_gives_a_row_to_a_tar_it_cannot_read(model, tiny_world, tmp_path):  # noqa: F811
+    """An empty .tar in a folder: a warning only, no row (its frames, if any, missing
+    from the answers); now a skipped row of its own, and a folder of nothing else is no
+    error."""
+    beside = tmp_path / "beside"      # beside a frame
+    alone = tmp_path / "alone"        # nothing else
+    for folder in (beside, alone):
+        folder.mkdir()
+        (folder / "seq1_night1.tar").write_bytes(b"")
+    Image.open(frames(tiny_world)[0]).save(beside / "a.png")
+    for folder, n in ((beside, 2), (alone, 1)):
+        result = runner.invoke(app, ["predict", str(model), str(folder), "--format",
+                                     "jsonl"])
+        assert result.exit_code == 0, result.output
+        lines = [json.loads(x) for x in result.output.splitlines() if x.startswith("{")]
+        assert len(lines) == n and lines[0]["frame"].endswith("seq1_night1.tar")
+        assert lines[0]["decision"] == "skipped"
+        assert "not a readable tar" in lines[0]["error"]
+
+
 def test_predict_errors(model, tmp_path):  # noqa: F811
     result = runner.invoke(app, ["predict", str(model), str(tmp_path / "missing.jpeg")])
     assert result.exit_code == 1 and "does not exist" in result.output

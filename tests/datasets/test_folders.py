@@ -247,3 +247,44 @@ def test_manifest_rows_that_do_not_parse_are_skipped_not_relabelled(tmp_path):
     (tmp_path / "latin.csv").write_bytes("path,label\nimg/a.jpg,Küche\n".encode("latin-1"))
     with pytest.raises(InputError, match=r"latin.csv is not UTF-8 text \(byte 22"):
         load_manifest(tmp_path / "latin.csv")
+
+
+def test_manifest_padding_and_labels_of_every_script_are_kept(tmp_path):
+    """A second review of the checks above: empty fields after the header's (a trailing
+    comma, a spreadsheet's padding) hold nothing and the row is kept; a no-break space
+    or a zero-width joiner (Persian, emoji) is no control character."""
+    (tmp_path / "img").mkdir()
+    for n in "abcd":
+        (tmp_path / "img" / f"{n}.jpg").write_bytes(b"")
+    labels = ["Room\u00a0101", "\u0622\u0634\u200c\u062e\u0627\u0646\u0647",
+              "\U0001f469\u200d\U0001f373 kitchen", "CR"]
+    (tmp_path / "m.csv").write_text("path,label\n" + "".join(
+        f"img/{n}.jpg,{label},{',' * k}\n" for k, (n, label) in enumerate(zip("abcd", labels,
+                                                                            strict=True))),
+        encoding="utf-8")
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert load_manifest(tmp_path / "m.csv")["label"].tolist() == labels
+
+
+def test_split_folders_beside_an_unlabelled_test_folder_are_refused(tmp_path):
+    """root/train/<room>/ beside root/test/<images> (an unlabelled test set)."""
+    for room in ("kitchen", "office"):
+        (tmp_path / "train" / room).mkdir(parents=True)
+        (tmp_path / "train" / room / "1.jpg").write_bytes(b"")
+    (tmp_path / "test").mkdir()
+    (tmp_path / "test" / "1.jpg").write_bytes(b"")
+    with pytest.raises(ValueError, match="split folders test, train"):
+        load_image_folder(tmp_path)
+
+
+def test_a_long_manifest_that_is_not_utf8_names_the_right_byte_and_line(tmp_path):
+    (tmp_path / "img").mkdir()
+    (tmp_path / "img" / "a.jpg").write_bytes(b"")
+    text = "path,label\n" + "img/a.jpg,kitchen\n" * 3000 + "img/a.jpg,K\u00fcche\n"
+    (tmp_path / "m.csv").write_bytes(text.encode("latin-1"))
+    where = len("path,label\n" + "img/a.jpg,kitchen\n" * 3000 + "img/a.jpg,K")
+    with pytest.raises(InputError, match=f"not UTF-8 text \\(byte {where}, line 3002"):
+        load_manifest(tmp_path / "m.csv")

@@ -120,3 +120,13 @@ def test_a_tar_given_by_name_that_cannot_be_read_says_so(tmp_path):
     path.write_bytes(b"")
     with pytest.raises(ValueError, match="seq1_cloudy1.tar is not a readable tar"):
         load_inputs([str(path)])
+
+
+def test_macos_litter_inside_a_tar_is_no_frame(tmp_path):
+    path = tmp_path / "run.tar"
+    write_tar(path, [("run/0.jpeg", jpeg_bytes(gray_of(1))), ("run/._0.jpeg", b"\0\5\26"),
+                     ("__MACOSX/run/._0.jpeg", b"\0\5\26")])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        index = load_inputs([str(path)])
+    assert index["member"].tolist() == ["run/0.jpeg"]

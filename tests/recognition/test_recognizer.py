@@ -168,6 +168,11 @@ def test_no_frames_give_no_answers_from_every_method(fitted):
         assert out.shape == (0,) and out.dtype == rec.predict(X[:3], **kw).dtype
     assert rec.is_novel(none).shape == rec.novelty_score(none).shape == (0,)
     assert rec.predict([]).shape == (0,)
+    assert rec.transform(none).shape == (0, rec.transform(X[:1]).shape[1])
+    assert rec.decision_function(none).shape == (0, k)
+    svm = PlaceRecognizer(head="svm", **SMALL).fit(X, fitted[2])   # the SVM's paths too
+    for kw in ({}, {"novelty": True}):
+        assert svm.predict(none, **kw).shape == (0,)
     with pytest.raises(ValueError, match=r"must be finite; frame 1 holds \[nan, 0.5\]"):
         decide([[0.5, 0.5], [np.nan, 0.5]], ["CR", "KT"])
 
@@ -206,6 +211,8 @@ def test_labels_the_answers_would_confuse_are_refused(bad, match):
         PlaceRecognizer(**SMALL).fit(X, y)
     with pytest.raises(ValueError, match="no label"):
         PlaceRecognizer(**SMALL).fit(X[:0], y[:0])
+    with pytest.raises(ValueError, match="room 'unknown'"):   # as bytes too
+        PlaceRecognizer(**SMALL).fit(X, np.where(y == y[1], b"unknown", b"CR"))
     # the names are the recognizer's own: other answers free the name for a room
     y[0] = "unknown"
     with pytest.raises(ValueError, match="one label per image"):   # checked past the name

@@ -147,7 +147,11 @@ def test_novel_frames_only_predict_brute_force_and_online():
     hmm.reset()
     online = [hmm.update(p, novel=n) for p, n in zip(P, novel, strict=True)]   # np.bool_
     np.testing.assert_allclose(online, got, rtol=1e-12)
-    for flag in ("False", 1, None):    # "False" is truthy: it was a novel frame
+    hmm.reset()    # is_novel of one frame, (1,), and a 0-d flag are flags too
+    online = [hmm.update(p, novel=np.array([n]) if k % 2 else np.array(n))
+              for k, (p, n) in enumerate(zip(P, novel, strict=True))]
+    np.testing.assert_allclose(online, got, rtol=1e-12)
+    for flag in ("False", 1, None, np.array([True, False])):   # "False" was a novel frame
         with pytest.raises(ValueError, match="novel must be True or False"):
             hmm.update(P[0], novel=flag)
     with pytest.raises(ValueError, match="one entry per frame"):

@@ -46,6 +46,15 @@ def split_folders(root):
     return None if held is None else (root / "train", held)
 
 
+def control_characters(text):
+    """Whether ``text`` holds a control character or a line/paragraph separator (what
+    an unclosed quote or a pasted tab leaves); unlike ``str.isprintable`` it accepts
+    no-break spaces and the joiners of Persian, Indic scripts and emoji."""
+    import unicodedata
+
+    return any(unicodedata.category(c) in ("Cc", "Zl", "Zp") for c in text)
+
+
 def hidden(name):
     """Whether a file or folder name is one that tools leave beside the data, not data:
     hidden (``.ipynb_checkpoints``, ``.DS_Store``, macOS's ``._`` copies) or macOS's
@@ -215,7 +224,7 @@ def load_image_folder(root, extensions=IMAGE_EXTENSIONS):
         raise InputError(f"No images found in class folders under {root}. Expected "
                          f"{layout}.")
     splits = sorted({r["label"] for r in rows})
-    if set(splits) <= set(SPLIT_NAMES) and all(
+    if set(splits) <= set(SPLIT_NAMES) and any(
             len(Path(r["sequence_id"]).parts) > 2 for r in rows):
         # root/train/<room>/..., root/test/<room>/...: the "rooms" would be the splits
         raise InputError(f"{root} holds the split folders {', '.join(splits)}, each with "
@@ -287,9 +296,17 @@ def load_manifest(csv_path):
                                  f"sequence,timestamp; got {header}.")
             reader.fieldnames = header
             lines = list(reader)
-    except UnicodeDecodeError as exc:
-        raise InputError(f"The manifest {csv_path} is not UTF-8 text (byte {exc.start}: "
-                         f"{exc.reason}); save it as UTF-8 CSV.") from None
+    except UnicodeDecodeError:
+        # the text reader's offset is within its chunk: find the byte in the file
+        raw = csv_path.read_bytes()
+        try:
+            raw.decode("utf-8-sig")
+            where = "?"
+        except UnicodeDecodeError as exc:
+            line_no = raw.count(b"\n", 0, exc.start) + 1
+            where = f"byte {exc.start}, line {line_no}: {exc.reason}"
+        raise InputError(f"The manifest {csv_path} is not UTF-8 text ({where}); save it "
+                         "as UTF-8 CSV.") from None
     except csv.Error as exc:
         raise InputError(f"The manifest {csv_path} is not a CSV file that can be read "
                          f"(line {reader.line_num}: {exc}).") from None
@@ -302,12 +319,13 @@ def load_manifest(csv_path):
         member = (line.get("member") or "").strip()
         source = str((base / raw_path).resolve()) if raw_path else str(csv_path)
         rec = {"source": source, "member": member, "line": number}
-        if None in line:   # csv.DictReader's key for the fields beyond the header's
+        if any((v or "").strip() for v in line.get(None, ())):   # fields beyond the header's
+            # (empty ones, a trailing comma or a spreadsheet's padding, hold nothing)
             skipped.append({**rec, "reason": f"manifest line {number} has "
                                              f"{len(header) + len(line[None])} fields, its "
                                              f"header {len(header)} (a comma not quoted?)"})
             continue
-        if not label.isprintable():
+        if control_characters(label):
             skipped.append({**rec, "reason": f"manifest line {number}: the label {label!r} "
                                              "holds a line break or control character (a "
                                              "quote not closed?)"})

@@ -36,7 +36,12 @@ from tinyplaces.datasets.folders import (
 from tinyplaces.datasets.rosbag import LABEL_TOPIC, find_bags, is_bag, load_rosbag
 from tinyplaces.exceptions import InputError, InputNotFoundError
 
-__all__ = ["load_data", "load_inputs", "refuse_selections"]
+__all__ = ["NOT_READ", "load_data", "load_inputs", "refuse_selections"]
+
+# The end of the reason of a skipped record that stands for a whole input file (a tar
+# that cannot be read, a link to nothing), not for one of its frames: predict gives it
+# a row of its own
+NOT_READ = ": not read"
 
 
 def refuse_selections(path, what, hint, *selections):
@@ -159,12 +164,15 @@ def _tar_frames(p, is_image, kinds):
     tar lacks (a tar that ends early). A tar that ends early and holds no listing to say
     what is missing warns and records that."""
     tar = scan_tar(p)  # raises ValueError naming the file when it cannot be read at all
-    members = [m for m in tar.members if is_image(m)]
-    members += [m for m in sorted(tar.truncated) if is_image(m)]
-    members += [m for m in sorted(tar.links) if is_image(m)]
+    def is_frame(m):    # as in a folder: __MACOSX/ and ._ copies (macOS's tar) are none
+        return is_image(m) and not any(hidden(part) for part in m.split("/"))
+
+    members = [m for m in tar.members if is_frame(m)]
+    members += [m for m in sorted(tar.truncated) if is_frame(m)]
+    members += [m for m in sorted(tar.links) if is_frame(m)]
     listed = _listed_members(p, tar)
     present = set(members)
-    missing = [m for m in dict.fromkeys(listed or []) if is_image(m) and m not in present]
+    missing = [m for m in dict.fromkeys(listed or []) if is_frame(m) and m not in present]
     members += missing
     skipped = []
     if tar.ends_early:
@@ -236,12 +244,11 @@ def load_inputs(inputs, *, topic=None):
                     tars.append(f)
                 elif f.suffix.lower() == ".tar" and dangling_link(f):
                     links.append({"source": str(f), "member": "",
-                                  "reason": f"{dangling_link(f)}: not read"})
+                                  "reason": f"{dangling_link(f)}{NOT_READ}"})
                 elif f.is_file() and f.suffix.lower() == ".tar":   # empty, cut, not a tar
                     links.append({"source": str(f), "member": "",
                                   "reason": "not a readable tar (empty, cut off inside its "
-                                            "first header, or not a tar): its frames, if "
-                                            "any, are not read"})
+                                            f"first header, or not a tar){NOT_READ}"})
             warn_skipped(links, stacklevel=3)
             if links:
                 parts.append(FrameIndex(skipped=links))
@@ -253,6 +260,8 @@ def load_inputs(inputs, *, topic=None):
                 warnings.warn(f"{p} holds image files and {len(bags)} ROS bags: the bags "
                               "are left out (give them by name to read them).", UserWarning,
                               stacklevel=2)
+            if not files and not tars and links:
+                continue            # only unreadable tars: their records are the answer
             if not files and not tars:
                 raise InputError(f"{p} holds no image files ({kinds}), no tars of them and "
                                  "no ROS bags.")

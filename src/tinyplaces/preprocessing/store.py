@@ -66,7 +66,7 @@ __all__ = ["STORE_FORMAT", "TinyStore", "open_store", "resolve_data", "tinyfy"]
 STORE_FORMAT = "tinyplaces-tiny-store/1"
 # Bump when the tiny-image computation changes, so existing stores are rebuilt.
 # 2: 16-bit and float images scaled, not clipped; 3: EXIF Orientation applied
-ALGORITHM = "gray601-crop4:3-area-round/3"
+ALGORITHM = "gray601-crop4:3-area-round/4"  # 4: frames under 32 x 24 skipped
 LAYOUTS = ("auto", "cold", "idol", "folder", "manifest", "rosbag")
 _EXPECTED = ("a COLD root (<lab>/seqN_<condition><k>/ folders or .tar files), a KTH-IDOL2 "
              "tree (t<time>_r<ROOM>_... file names), an image folder (<root>/<class>/*.jpg) "

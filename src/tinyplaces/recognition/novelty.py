@@ -707,9 +707,10 @@ class NoveltyDetector(BaseEstimator):
         need = len(self.center_) if fitted and hasattr(self, "center_") else len(STATISTICS)
         if (S.ndim != 2 or (S.shape[0] == 0 and not fitted) or S.shape[1] < need
                 or (S.shape[1] != len(STATISTICS) and S.shape[1] != need)):
-            raise InputError(f"novelty statistics must be a non-empty array (n_frames, "
-                             f"{len(STATISTICS)}) from novelty_statistics; got shape "
-                             f"{S.shape}.")
+            raise InputError(f"novelty statistics must be an array (n_frames, "
+                             f"{len(STATISTICS)}) from novelty_statistics"
+                             + ("" if fitted else " of at least one frame")
+                             + f"; got shape {S.shape}.")
         if fitted:
             check_fitted(self, "novelty_threshold_")
             # a detector saved before the later statistics existed scores the first ones

@@ -799,14 +799,17 @@ class PlaceRecognizer(ClassifierMixin, TransformerMixin, BaseEstimator):
         if len(rooms) < 2:
             raise InputError(f"PlaceRecognizer needs at least 2 classes (rooms) to learn; y "
                              f"holds only one class: {rooms.tolist()}.")
-        texts = [v for v in rooms.tolist() if isinstance(v, str)]
+        texts = [v.decode("utf-8", "replace") if isinstance(v, bytes) else v
+                 for v in rooms.tolist() if isinstance(v, (str, bytes))]
         reserved = [v for v in texts if v in (self.unknown_label, self.novelty_label)]
         if reserved:
             raise InputError(f"y names a room {reserved[0]!r}, which is what the recognizer "
                              "answers for a frame it rejects (unknown_label="
                              f"{self.unknown_label!r}, novelty_label={self.novelty_label!r})"
                              ": rename that room, or set those labels to other names.")
-        bad = [v for v in texts if v != v.strip() or not v or not v.isprintable()]
+        from tinyplaces.datasets.folders import control_characters
+
+        bad = [v for v in texts if v != v.strip() or not v or control_characters(v)]
         if bad:
             raise InputError(f"y holds the label {bad[0]!r}: a room label must not be empty, "
                              "padded with spaces or hold control characters (tabs, line "
@@ -821,6 +824,10 @@ class PlaceRecognizer(ClassifierMixin, TransformerMixin, BaseEstimator):
         standardised; with ``features="cnn"`` the tiny images themselves (n, 768)."""
         check_fitted(self, "pipeline_")
         T = self._tiny(X)
+        if not len(T):   # no frames: no features (the DBN's check_array refuses 0 rows)
+            n = T.shape[1] if self.features == "cnn" else \
+                self._features(np.zeros((1, T.shape[1]), T.dtype)).shape[1]
+            return np.zeros((0, n), np.float32)
         with few_frames(len(T)):
             return self._features(T)
 
@@ -994,7 +1001,11 @@ class PlaceRecognizer(ClassifierMixin, TransformerMixin, BaseEstimator):
     def decision_function(self, X):
         """Raw class scores of the head (logits before any temperature, or SVM margins),
         (n, n_classes)."""
-        return self._head().decision_function(self.transform(X))
+        F = self.transform(X)
+        if not len(F):   # scikit-learn's shapes: (n,) for two classes, else (n, k)
+            k = len(self.classes_)
+            return np.zeros((0,) if k == 2 else (0, k))
+        return self._head().decision_function(F)
 
     def predict_sequence_proba(self, X, lengths=None, novelty=False):
         """Probabilities filtered over time by ``hmm_`` (softmax head only).
@@ -1104,7 +1115,8 @@ class PlaceRecognizer(ClassifierMixin, TransformerMixin, BaseEstimator):
             if threshold not in ("default", None) or temporal:
                 raise InputError("threshold and temporal apply only to head='softmax'; a "
                                  "linear SVM gives margins, not probabilities.")
-            pred = self._head().predict(self.transform(X))
+            F = self.transform(X)
+            pred = self._head().predict(F) if len(F) else self.classes_[:0]
             return mark_novel(pred, self.is_novel(X), self.novelty_label) if novelty \
                 else pred
         if isinstance(threshold, str) and threshold == "default":

@@ -306,6 +306,8 @@ class HMMFilter(BaseEstimator):
         ndarray of shape (n_classes,)
             ``P(room_t | frames_1..t)``.
         """
+        if isinstance(novel, np.ndarray) and novel.dtype == bool and novel.size == 1:
+            novel = bool(novel.reshape(()))   # is_novel(one frame)'s (1,), or a 0-d flag
         if not isinstance(novel, (bool, np.bool_)):   # "False" is truthy: a novel frame
             raise InputError(f"novel must be True or False (the frame's is_novel); got "
                              f"{novel!r}.")
