@@ -112,12 +112,15 @@ def test_a_corrupt_frame_is_skipped_and_the_filter_passes_over_it(run):
     model, paths = run
     frames = [open(p, "rb").read() for p in paths]
     frames[5] = b"not a jpeg"
+    frames[9] = np.zeros((3, 4000), np.uint8)      # decodes, but is no frame: too small
     got = _step_all(OnlineRecognizer(model), frames)
     assert got[5].decision == "skipped" and got[5].posterior is None
     assert got[5].error.startswith("cannot decode: UnidentifiedImageError")
-    keep = [p for i, p in enumerate(paths) if i != 5]
+    assert got[9].decision == "skipped"
+    assert got[9].error.startswith("the image is 4000 x 3 pixels: its centred 4:3 part")
+    keep = [p for i, p in enumerate(paths) if i not in (5, 9)]
     want = model.predict(keep, temporal=True, novelty=True)
-    assert [r.decision for i, r in enumerate(got) if i != 5] == want.tolist()
+    assert [r.decision for i, r in enumerate(got) if i not in (5, 9)] == want.tolist()
     text = posterior_json(got[5])
     assert '"decision": "skipped"' in text and '"probabilities": null' in text
     with pytest.raises(InputError, match="takes encoded image bytes"):

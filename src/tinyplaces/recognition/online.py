@@ -223,8 +223,9 @@ class OnlineRecognizer:
     def _skipped(self, stamp, exc):
         from tinyplaces.preprocessing.tiny import _reason
 
-        return Result(self.classes_.tolist(), None, "skipped", False, stamp,
-                      error=f"cannot decode: {type(exc).__name__}: {_reason(exc)}")
+        error = (str(exc).rstrip(".") if isinstance(exc, InputError)   # decoded, too small
+                 else f"cannot decode: {type(exc).__name__}: {_reason(exc)}")
+        return Result(self.classes_.tolist(), None, "skipped", False, stamp, error=error)
 
 
 class LatestFrame:
