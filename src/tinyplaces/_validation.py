@@ -7,6 +7,7 @@ Everything from scikit-learn's private validation module is imported here only, 
 change on their side is mended in one place.
 """
 
+import unicodedata
 from numbers import Integral, Real
 
 from sklearn.utils._param_validation import (  # noqa: F401  (re-exported)
@@ -49,3 +50,10 @@ def check_fitted(estimator, attribute):
         from sklearn.utils.validation import check_is_fitted
 
         check_is_fitted(estimator, attribute)
+
+
+def control_characters(text):
+    """Whether ``text`` holds a control character or a line/paragraph separator (what
+    an unclosed quote or a pasted tab leaves in a label); unlike ``str.isprintable`` it
+    accepts no-break spaces and the joiners of Persian, Indic scripts and emoji."""
+    return any(unicodedata.category(c) in ("Cc", "Zl", "Zp") for c in text)

@@ -43,21 +43,13 @@ def load_recognizer(model_path):
     return rec
 
 
-def _training_split(path):
-    """A folder with train/ and eval/ (or test/, val/) trains on train/ (and evaluates on
-    the other)."""
+def _split(path, which):
+    """A folder with train/ and eval/ (or test/, val/) trains on train/ (``which=0``) and
+    is evaluated on the other (``which=1``); any other data path is itself."""
     from tinyplaces.datasets.folders import split_folders
 
     splits = split_folders(path)
-    return Path(path).expanduser() if splits is None else splits[0]
-
-
-def _evaluation_split(path):
-    """A folder with train/ and eval/ (or test/, val/) is evaluated on the second."""
-    from tinyplaces.datasets.folders import split_folders
-
-    splits = split_folders(path)
-    return Path(path).expanduser() if splits is None else splits[1]
+    return Path(path).expanduser() if splits is None else splits[which]
 
 
 def train_model(data, model_path, *, labs=None, parts=None, sequences=None, conditions=None,
@@ -99,7 +91,7 @@ def train_model(data, model_path, *, labs=None, parts=None, sequences=None, cond
                           cnn_params=cnn_params, calibration=calibration,
                           fine_tune=fine_tune, augment=augment, random_state=random_state)
     rec._validate()   # a bad setting or a missing extra (torch), before the decoding
-    tiny, index, _ = load_tiny(_training_split(data), labs=labs, parts=parts,
+    tiny, index, _ = load_tiny(_split(data, 0), labs=labs, parts=parts,
                                sequences=sequences, conditions=conditions, cache=cache,
                                topic=topic, labels=labels)
     labels = _labels(index)
@@ -163,7 +155,7 @@ def evaluate_model(model_path, data, *, threshold=None, labs=None, parts=None,
                              "to plot: --plots needs a softmax model.")
         check_output(plots, "--plots", folder=True, needs="the figures need")
     threshold = rec.threshold if threshold is None else threshold
-    path = _evaluation_split(data)
+    path = _split(data, 1)
     tiny, index, kind = load_tiny(path, labs=labs, parts=parts, sequences=sequences,
                                   conditions=conditions, cache=cache, topic=topic,
                                   labels=labels)

@@ -151,9 +151,9 @@ def test_an_image_folder_of_split_folders_is_refused_not_read_as_rooms(tmp_path)
         load_image_folder(tmp_path)
     assert load_image_folder(tmp_path / "train")["label"].tolist() == ["kitchen", "office"]
     assert split_folders(tmp_path) == (tmp_path / "train", tmp_path / "test")
-    from tinyplaces.tasks import _evaluation_split, _training_split  # train, evaluate
+    from tinyplaces.tasks import _split  # what train and evaluate read
 
-    assert (_training_split(tmp_path), _evaluation_split(tmp_path)) == (
+    assert (_split(tmp_path, 0), _split(tmp_path, 1)) == (
         tmp_path / "train", tmp_path / "test")
     (tmp_path / "eval").mkdir()
     assert split_folders(tmp_path) == (tmp_path / "train", tmp_path / "eval")

@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
+from tinyplaces._validation import control_characters
 from tinyplaces.datasets._index import COLUMNS, FrameIndex
 from tinyplaces.datasets._names import (
     CONDITION_NAME,
@@ -44,15 +45,6 @@ def split_folders(root):
         return None
     held = next((root / e for e in EVAL_SPLITS if (root / e).is_dir()), None)
     return None if held is None else (root / "train", held)
-
-
-def control_characters(text):
-    """Whether ``text`` holds a control character or a line/paragraph separator (what
-    an unclosed quote or a pasted tab leaves); unlike ``str.isprintable`` it accepts
-    no-break spaces and the joiners of Persian, Indic scripts and emoji."""
-    import unicodedata
-
-    return any(unicodedata.category(c) in ("Cc", "Zl", "Zp") for c in text)
 
 
 def hidden(name):

@@ -234,7 +234,7 @@ def load_inputs(inputs, *, topic=None):
             parts.append(load_rosbag(p, topic=topic, labels=False))
             continue
         if p.is_dir():
-            files, tars, links = [], [], []
+            files, tars, unread = [], [], []
             for f in p.rglob("*"):
                 if any(hidden(part) for part in f.relative_to(p).parts):
                     continue                   # .ipynb_checkpoints/, ._x.jpg, __MACOSX/
@@ -243,15 +243,15 @@ def load_inputs(inputs, *, topic=None):
                 elif f.is_file() and f.suffix.lower() == ".tar" and tarfile.is_tarfile(f):
                     tars.append(f)
                 elif f.suffix.lower() == ".tar" and dangling_link(f):
-                    links.append({"source": str(f), "member": "",
-                                  "reason": f"{dangling_link(f)}{NOT_READ}"})
+                    unread.append({"source": str(f), "member": "",
+                                   "reason": f"{dangling_link(f)}{NOT_READ}"})
                 elif f.is_file() and f.suffix.lower() == ".tar":   # empty, cut, not a tar
-                    links.append({"source": str(f), "member": "",
-                                  "reason": "not a readable tar (empty, cut off inside its "
-                                            f"first header, or not a tar){NOT_READ}"})
-            warn_skipped(links, stacklevel=3)
-            if links:
-                parts.append(FrameIndex(skipped=links))
+                    unread.append({"source": str(f), "member": "",
+                                   "reason": "not a readable tar (empty, cut off inside its "
+                                             f"first header, or not a tar){NOT_READ}"})
+            warn_skipped(unread, stacklevel=3)
+            if unread:
+                parts.append(FrameIndex(skipped=unread))
             bags = find_bags(p)
             if not files and not tars and bags:
                 parts += [load_rosbag(b, topic=topic, labels=False) for b in bags]
@@ -260,7 +260,7 @@ def load_inputs(inputs, *, topic=None):
                 warnings.warn(f"{p} holds image files and {len(bags)} ROS bags: the bags "
                               "are left out (give them by name to read them).", UserWarning,
                               stacklevel=2)
-            if not files and not tars and links:
+            if not files and not tars and unread:
                 continue            # only unreadable tars: their records are the answer
             if not files and not tars:
                 raise InputError(f"{p} holds no image files ({kinds}), no tars of them and "

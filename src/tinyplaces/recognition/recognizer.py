@@ -45,6 +45,7 @@ from tinyplaces._validation import (
     Interval,
     StrOptions,
     check_fitted,
+    control_characters,
     validate_parameter_constraints,
 )
 from tinyplaces.exceptions import InputError
@@ -807,8 +808,6 @@ class PlaceRecognizer(ClassifierMixin, TransformerMixin, BaseEstimator):
                              "answers for a frame it rejects (unknown_label="
                              f"{self.unknown_label!r}, novelty_label={self.novelty_label!r})"
                              ": rename that room, or set those labels to other names.")
-        from tinyplaces.datasets.folders import control_characters
-
         bad = [v for v in texts if v != v.strip() or not v or control_characters(v)]
         if bad:
             raise InputError(f"y holds the label {bad[0]!r}: a room label must not be empty, "
