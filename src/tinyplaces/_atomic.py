@@ -5,7 +5,11 @@ half of one, and nothing is left behind whatever stops the write.
   (:func:`temporary_sibling`: ``.<name>.tmp-<host>-<pid>-<random>``) and renamed onto
   it; a folder is swapped in by :func:`replace_folder`, which tolerates another process
   swapping in its own version at the same moment (the last rename wins; both are
-  complete).
+  complete). Where the system can exchange two names atomically (Linux's
+  ``renameat2(RENAME_EXCHANGE)``, macOS's ``renamex_np(RENAME_SWAP)``) the target
+  exists at every moment; elsewhere the old folder is renamed aside first, and one that
+  a killed writer left aside is put back by the next write or read
+  (:func:`restore_aside`).
 - While that happens Ctrl-C is held back (:func:`interrupts_held`): it is acted on at
   the next check point, after the temporary files are removed, so an interrupt cannot
   land inside a library's write call or inside the cleaning up.
@@ -15,17 +19,19 @@ half of one, and nothing is left behind whatever stops the write.
 """
 
 import contextlib
+import ctypes
 import errno
 import os
 import secrets
 import shutil
 import signal
 import socket
+import sys
 import threading
 from pathlib import Path
 
 __all__ = ["check_output", "interrupts_held", "remove_leftovers", "replace_folder",
-           "temporary_sibling", "write_bytes"]
+           "restore_aside", "temporary_sibling", "write_bytes"]
 
 
 def check_output(path, option, *, folder, needs="it needs"):
@@ -73,24 +79,52 @@ def _alive(pid):
     return True
 
 
-def remove_leftovers(path):
-    """Remove the temporary siblings of ``path`` that processes of this host, now gone,
-    left behind. Returns the paths removed."""
-    path = Path(path)
-    removed = []
+def _dead_siblings(path, kinds=_KINDS):
+    """The temporary siblings of ``path`` (of the given kinds) that processes of this
+    host, now gone, left behind."""
     try:
         entries = list(os.scandir(path.parent))
     except OSError:
-        return removed
+        return []
+    found = []
     for entry in entries:
-        for kind in _KINDS:
+        for kind in kinds:
             prefix = f".{path.name}.{kind}-{_HOST}-"
             if not entry.name.startswith(prefix):
                 continue
             pid = entry.name[len(prefix):].split("-", 1)[0]
             if pid.isdigit() and not _alive(int(pid)):
-                _remove(Path(entry.path))
-                removed.append(Path(entry.path))
+                found.append(Path(entry.path))
+    return found
+
+
+def restore_aside(path):
+    """Where ``path`` is missing because a writer, now gone, had renamed the old version
+    aside and was killed before renaming the new one in, rename the old version back.
+    Returns True if it did. (Only where :func:`replace_folder` cannot exchange names.)"""
+    path = Path(path)
+    if os.path.lexists(path):
+        return False
+    for old in _dead_siblings(path, ("old",)):
+        try:
+            os.rename(old, path)
+            return True
+        except OSError:  # put back by another process meanwhile, or gone
+            if os.path.lexists(path):
+                return False
+    return False
+
+
+def remove_leftovers(path):
+    """Remove the temporary siblings of ``path`` that processes of this host, now gone,
+    left behind (first putting back, with :func:`restore_aside`, an old version that a
+    killed writer left aside with ``path`` missing). Returns the paths removed."""
+    path = Path(path)
+    restore_aside(path)
+    removed = []
+    for left in _dead_siblings(path):
+        _remove(left)
+        removed.append(left)
     return removed
 
 
@@ -139,14 +173,57 @@ def interrupts_held():
         signal.raise_signal(signal.SIGINT)
 
 
+def _exchanger():
+    """The C function that exchanges two names atomically, as ``f(a, b) -> 0 or -1``
+    (with ``errno``), or None where the system has none."""
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+    except OSError:  # pragma: no cover (no C library to load: Windows)
+        return None
+    if sys.platform.startswith("linux") and hasattr(libc, "renameat2"):
+        at_fdcwd, rename_exchange = -100, 2
+        fn = libc.renameat2
+        fn.argtypes = [ctypes.c_int, ctypes.c_char_p, ctypes.c_int, ctypes.c_char_p,
+                       ctypes.c_uint]
+        return lambda a, b: fn(at_fdcwd, a, at_fdcwd, b, rename_exchange)
+    if sys.platform == "darwin" and hasattr(libc, "renamex_np"):  # pragma: no cover
+        rename_swap = 2
+        fn = libc.renamex_np
+        fn.argtypes = [ctypes.c_char_p, ctypes.c_char_p, ctypes.c_uint]
+        return lambda a, b: fn(a, b, rename_swap)
+    return None  # pragma: no cover
+
+
+_EXCHANGER = _exchanger()
+# what a file system or kernel without the exchange answers
+_NO_EXCHANGE = {errno.EINVAL, errno.ENOSYS, errno.ENOTSUP, errno.EOPNOTSUPP, errno.EXDEV}
+
+
+def _exchange(a, b):
+    """Exchange the names ``a`` and ``b`` (both existing) atomically. Returns False where
+    the system or the file system cannot; raises ``OSError`` for any other failure (a
+    name missing: ``FileNotFoundError``)."""
+    if _EXCHANGER is None:
+        return False  # pragma: no cover
+    if _EXCHANGER(os.fsencode(a), os.fsencode(b)) == 0:
+        return True
+    err = ctypes.get_errno()
+    if err in _NO_EXCHANGE:
+        return False
+    raise OSError(err, os.strerror(err), str(a), None, str(b))
+
+
 def replace_folder(new, target, aside, is_replaceable, refuse):
     """Rename the folder ``new`` onto ``target``, atomically for readers.
 
-    An existing ``target`` is first renamed aside (appended to the list ``aside``, for
-    the caller to remove, also when this raises), which needs ``is_replaceable(folder)``
-    to be true of it (a folder this code wrote); if it is not, it is put back and the
-    exception ``refuse(target)`` is raised. Another process replacing ``target`` at the
-    same time is no error: whichever rename comes last stays.
+    An existing ``target`` needs ``is_replaceable(folder)`` to be true of it (a folder
+    this code wrote); if it is not, it is put back and the exception ``refuse(target)``
+    is raised. It is exchanged with ``new`` in one step where the system can (``new``
+    then holds the old version, for the caller to remove); elsewhere it is first renamed
+    aside (appended to the list ``aside``, for the caller to remove, also when this
+    raises), which leaves ``target`` missing for a moment (and, if the process is killed
+    then, until :func:`restore_aside`). Another process replacing ``target`` at the same
+    time is no error: whichever rename comes last stays.
     """
     new, target = Path(new), Path(target)
     for _ in range(1000):
@@ -156,6 +233,16 @@ def replace_folder(new, target, aside, is_replaceable, refuse):
         except OSError as exc:
             if exc.errno not in (errno.ENOTEMPTY, errno.EEXIST):
                 raise
+        try:
+            exchanged = _exchange(new, target)
+        except FileNotFoundError:  # another writer moved it aside first: try again
+            continue
+        if exchanged:
+            if not is_replaceable(new):  # appeared since the caller checked: put it back
+                if not _exchange(new, target):  # pragma: no cover (it just could)
+                    raise OSError(errno.EBUSY, "could not put the folder back", str(new))
+                raise refuse(target)
+            return
         old = temporary_sibling(target, "old")
         try:
             os.rename(target, old)

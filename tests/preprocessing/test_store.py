@@ -313,6 +313,82 @@ def test_ctrl_c_just_before_the_swap_is_held_until_the_store_is_in_place(tmp_pat
         assert np.array_equal(open_store(out).images, store.images)
 
 
+def _killed_after_the_exchange(store, out):
+    """``store.save(out)`` killed just after its folder is exchanged with the old one."""
+    from tinyplaces import _atomic
+
+    def run():
+        real = _atomic._exchange
+
+        def exchange_then_die(a, b):
+            done = real(a, b)
+            os.kill(os.getpid(), signal.SIGKILL)
+            return done
+
+        _atomic._exchange = exchange_then_die
+        store.save(out)
+    return run
+
+
+def test_a_writer_killed_just_after_the_swap_leaves_the_new_store(tmp_path):
+    from tinyplaces import _atomic
+
+    a, b = tmp_path / "a", tmp_path / "b"
+    a.mkdir(), b.mkdir()
+    (a / "1").touch()
+    if not _atomic._exchange(a, b):
+        pytest.skip("this file system cannot exchange two folders atomically")
+    assert os.listdir(b) == ["1"] and os.listdir(a) == []
+    old, new = _big_store(100), _big_store(120)
+    (tmp_path / "out").mkdir()
+    out = tmp_path / "out" / "store"
+    old.save(out)
+    pid = in_child(_killed_after_the_exchange(new, out), tmp_path)
+    assert exit_code(pid) == -signal.SIGKILL
+    assert np.array_equal(open_store(out).images, new.images)  # in place, whole
+    (left,) = litter(tmp_path / "out", "store")  # the old store, under the temporary name
+    assert left.startswith(".store.tmp-")
+    assert np.array_equal(open_store(tmp_path / "out" / left).images, old.images)
+    old.save(out)
+    assert litter(tmp_path / "out", "store") == []
+
+
+def test_without_the_exchange_a_store_a_killed_writer_moved_aside_is_put_back(tmp_path):
+    # where the system cannot exchange names: the old store is renamed aside, then the
+    # new one in; killed between the two, the next read (or write) puts the old one back
+    from tinyplaces import _atomic
+
+    old, new = _big_store(100), _big_store(120)
+    (tmp_path / "out").mkdir()
+    out = tmp_path / "out" / "store"
+    old.save(out)
+
+    def run():
+        real, calls = os.rename, []
+
+        def rename(*args):
+            calls.append(args)
+            if len(calls) == 3:  # tmp onto out (refused), out aside, then tmp onto out
+                os.kill(os.getpid(), signal.SIGKILL)
+            return real(*args)
+
+        _atomic._exchange = lambda a, b: False
+        os.rename = rename
+        new.save(out)
+
+    pid = in_child(run, tmp_path)
+    assert exit_code(pid) == -signal.SIGKILL
+    assert not out.exists()
+    assert sorted(n.split("-")[0] for n in litter(tmp_path / "out")) == [".store.old",
+                                                                          ".store.tmp"]
+    assert np.array_equal(open_store(out).images, old.images)  # put back
+    (left,) = litter(tmp_path / "out", "store")
+    assert left.startswith(".store.tmp-")
+    new.save(out)  # and the next write removes the rest
+    assert litter(tmp_path / "out", "store") == []
+    assert np.array_equal(open_store(out).images, new.images)
+
+
 def test_a_killed_writer_s_leftovers_are_removed_by_the_next_write(tmp_path):
     store = _big_store(100)
     (tmp_path / "out").mkdir()

@@ -15,10 +15,13 @@ index, the size and modification time of every file it reads, and the settings; 
 when the store is damaged (a file does not match its digest: :func:`open_store` checks
 them).
 
-A store is written into a hidden sibling folder and renamed into place, so a reader
-sees a whole store or none; two processes writing the same store at once both succeed
-(the last rename stays), Ctrl-C during the write leaves the old store or the new one
-and no temporary folder (see :mod:`tinyplaces._atomic`).
+A store is written into a hidden sibling folder and swapped into place, so a reader
+sees the old store or the new one, whole, at every moment (where the system cannot
+exchange two folders atomically, none for an instant during the swap); two processes
+writing the same store at once both succeed (the last swap stays); Ctrl-C during the
+write leaves the old store or the new one and no temporary folder; SIGKILL leaves the
+old store or the new one and a temporary folder that the next write removes (see
+:mod:`tinyplaces._atomic`).
 """
 
 import hashlib
@@ -36,6 +39,7 @@ from tinyplaces._atomic import (
     interrupts_held,
     remove_leftovers,
     replace_folder,
+    restore_aside,
     temporary_sibling,
 )
 from tinyplaces._validation import Integral, Interval, validate_parameter_constraints
@@ -166,6 +170,7 @@ def open_store(path):
     shape, number of rows).
     """
     path = Path(path).expanduser()
+    restore_aside(path)  # a killed writer's old store, where it could not exchange
     for attempt in range(3):
         try:
             before = os.stat(path).st_ino
