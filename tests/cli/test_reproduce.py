@@ -133,7 +133,7 @@ def test_reproduce_on_a_small_simulated_world(small_quick):
 def test_reproduce_on_an_image_folder(small_quick):
     rng = np.random.default_rng(0)
     root = small_quick / "photos"
-    for split, n in (("train", 30), ("eval", 10)):
+    for split, n in (("train", 30), ("test", 10)):  # test/ as train and evaluate take it
         for k, room in enumerate(("bathroom", "kitchen")):
             d = root / split / room
             d.mkdir(parents=True)
@@ -149,6 +149,8 @@ def test_reproduce_on_an_image_folder(small_quick):
     res = check_report(out)
     assert res["data"]["kind"] == "folder" and res["data"]["real"] is True
     (cell,) = res["table1"]
+    assert cell["test_sequences"] == ["test"]
+    assert "| tested on test/ |" in (out / "report.md").read_text()
     assert cell["temporal"] is None  # no time order in a folder of photographs
     assert "run_figures" not in res and not list(out.glob("timeline_*"))  # no runs
     assert cell["pixels_softmax"] > 0.9  # two rooms told apart by a bright half
@@ -180,7 +182,12 @@ def test_reproduce_errors_are_one_line(tmp_path):
     assert len(result.output.strip().splitlines()) == 1
     result = runner.invoke(app, ["reproduce", "--folder", str(tmp_path), "--out",
                                  str(tmp_path / "r")])
-    assert result.exit_code == 1 and "train/" in result.output
+    assert result.exit_code == 1 and "train/ is missing" in result.output
+    (tmp_path / "train" / "a").mkdir(parents=True)
+    result = runner.invoke(app, ["reproduce", "--folder", str(tmp_path), "--out",
+                                 str(tmp_path / "r")])
+    assert result.exit_code == 1 and "eval/ (or test/, val/) is missing" in result.output
+    assert len(result.output.strip().splitlines()) == 1
     result = runner.invoke(app, ["reproduce", "--folder", str(tmp_path), "--cold",
                                  str(tmp_path)])
     assert result.exit_code == 1 and "not both" in result.output

@@ -18,7 +18,8 @@ def reproduce(
     cold: Annotated[Path | None, typer.Option(
         "--cold", help="The real COLD database (folders or sequence tars).")] = None,
     folder: Annotated[Path | None, typer.Option(
-        "--folder", help="Image folders train/<room>/ and eval/<room>/ (one cell).")] = None,
+        "--folder", help="Image folders train/<room>/ and eval/<room>/ (or test/, val/; one "
+                          "cell).")] = None,
     out: Annotated[Path, typer.Option("--out", "-o", help="Report folder.")] = Path("report"),
     quick: Annotated[bool, typer.Option("--quick", help="Fewer DBN epochs and frames.")] = False,
     seed: Annotated[int, typer.Option("--seed", help="Random seed of everything.")] = 0,

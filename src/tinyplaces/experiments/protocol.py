@@ -141,15 +141,17 @@ def cold_cells(index):
     return cells
 
 
-def folder_cells(n_train, n_eval, name="folder"):
-    """The single cell of an image-folder data set: train on ``train/``, test on ``eval/``.
+def folder_cells(n_train, n_eval, name="folder", held="eval"):
+    """The single cell of an image-folder data set: train on ``train/``, test on the
+    folder's evaluation split ``held`` (``eval/``, ``test/``, ``val/`` or
+    ``validation/``).
 
     Rows ``0 .. n_train-1`` are the training images and the next ``n_eval`` the test
     images (no illuminations, no time order).
     """
     return [{"lab": name, "train_condition": "", "train_sequence": "train",
              "train": np.arange(n_train),
-             "tests": [("eval", "", np.arange(n_train, n_train + n_eval))]}]
+             "tests": [(held, "", np.arange(n_train, n_train + n_eval))]}]
 
 
 # The rates measured per cell (see the module docstring) and the gains, each the mean over

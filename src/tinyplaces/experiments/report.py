@@ -337,6 +337,15 @@ def _baseline_lines(results):
     return lines + [""] if b.get("skipped") else lines
 
 
+def _tested(cells, condition):
+    """A test column's name: its illumination, or for an image folder (no illuminations)
+    its evaluation split (``eval/``, ``test/``, ...)."""
+    if condition:
+        return condition
+    split = next((c["test_sequences"][0] for c in cells if c.get("test_sequences")), "eval")
+    return f"{split}/"
+
+
 def _per_condition_lines(results, thr):
     cells = results["table1"]
     conds = list(dict.fromkeys(c for cell in cells for c in cell["per_test_condition"]))
@@ -353,7 +362,8 @@ def _per_condition_lines(results, thr):
     ]
     for lab in dict.fromkeys(cell["lab"] for cell in cells):
         lines += [f"### {lab}", "",
-                  "| trained on | " + " | ".join(f"tested on {c or 'eval/'}" for c in conds)
+                  "| trained on | " + " | ".join(f"tested on {_tested(cells, c)}"
+                                                 for c in conds)
                   + " | all |",
                   "|---" * (len(conds) + 2) + "|"]
         for cell in (c for c in cells if c["lab"] == lab):
@@ -601,7 +611,7 @@ def figure_bars(cells, metric, title):
             ax.axhline(100 * paper, color="0.15", ls="--", lw=1,
                        label="paper's Table 1, this cell (COLD, mean over test "
                              "illuminations)")
-        ax.set_xticks(x, [t or "eval/" for t in conds], fontsize=8)
+        ax.set_xticks(x, [_tested(cells, t) for t in conds], fontsize=8)
         ax.set_xlabel("tested on", fontsize=8)
         ax.set_ylim(0, 100)
         ax.set_yticks(range(0, 101, 20))

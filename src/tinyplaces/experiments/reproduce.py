@@ -96,12 +96,14 @@ def check_sources(cold=None, folder=None, out=None):
     if cold is not None and not Path(cold).expanduser().exists():
         raise InputNotFoundError(f"No COLD data at {cold}: the path does not exist.")
     if folder is not None:
+        from tinyplaces.datasets.folders import split_folders
+
         folder = Path(folder).expanduser()
-        for sub in ("train", "eval"):
-            if not (folder / sub).is_dir():
-                raise InputNotFoundError(f"{folder} must hold train/<room>/ and "
-                                        f"eval/<room>/ image folders; {folder / sub} is "
-                                        f"missing.")
+        if split_folders(folder) is None:
+            missing = "train/" if not (folder / "train").is_dir() else "eval/ (or test/, val/)"
+            raise InputNotFoundError(f"{folder} must hold train/<room>/ and eval/<room>/ "
+                                     "image folders (or test/<room>/, val/<room>/ instead "
+                                     f"of eval/); its {missing} is missing.")
 
 
 def reproduce(*, cold=None, folder=None, out="report", quick=False, random_state=0,
@@ -119,8 +121,9 @@ def reproduce(*, cold=None, folder=None, out="report", quick=False, random_state
         The real COLD database (folders or tars). None (and no ``folder``): the simulated
         world, built into the cache on first use.
     folder : path or None
-        An image folder with ``train/<room>/`` and ``eval/<room>/`` (one cell, no
-        illuminations, no time order: the HMM filter is not run).
+        An image folder with ``train/<room>/`` and ``eval/<room>/`` (or ``test/``,
+        ``val/``, ``validation/`` instead of ``eval/``: one cell, no illuminations, no time
+        order: the HMM filter is not run).
     out : path, default="report"
     quick : bool, default=False
         Fewer DBN epochs and frames (and a smaller simulated world).
@@ -175,10 +178,12 @@ def reproduce(*, cold=None, folder=None, out="report", quick=False, random_state
     timings = {}
     if folder is not None:
         from tinyplaces.datasets import concat_indexes, load_image_folder
+        from tinyplaces.datasets.folders import split_folders
 
         folder = Path(folder).expanduser()
         report(f"indexing {folder}")
-        tr_idx, ev_idx = load_image_folder(folder / "train"), load_image_folder(folder / "eval")
+        tr_dir, ev_dir = split_folders(folder)
+        tr_idx, ev_idx = load_image_folder(tr_dir), load_image_folder(ev_dir)
         kind, real, data_path = "folder", True, folder
         report("decoding the tiny images (once: cached)")
         t0 = time.perf_counter()
@@ -187,7 +192,7 @@ def reproduce(*, cold=None, folder=None, out="report", quick=False, random_state
         timings["tinyfy_s"] = time.perf_counter() - t0
         index = concat_indexes([tr_idx, ev_idx])
         tiny = np.concatenate([tr_tiny, ev_tiny])
-        cells = folder_cells(len(tr_idx), len(ev_idx), name=folder.name)
+        cells = folder_cells(len(tr_idx), len(ev_idx), name=folder.name, held=ev_dir.name)
         temporal = False
     else:
         if cold is None:
