@@ -127,6 +127,20 @@ def test_a_corrupt_frame_is_skipped_and_the_filter_passes_over_it(run):
         OnlineRecognizer(model).step(42)
 
 
+def test_a_corrupt_frame_with_a_stamp_back_or_far_ahead_does_not_reset_the_filter(run):
+    # the stamp of a frame that cannot be decoded is not a new run's start either
+    model, paths = run
+    frames = [open(p, "rb").read() for p in paths[:30]]
+    want = [r.posterior for r in _step_all(OnlineRecognizer(model, max_gap=5.0), frames)]
+    for bad_stamp in (0.0, 1e6):   # back to the start; beyond max_gap
+        online = OnlineRecognizer(model, max_gap=5.0)
+        got = _step_all(online, frames[:20])
+        assert online.step(b"garbage", bad_stamp).decision == "skipped"
+        got += [online.step(f, 0.2 * (20 + i)) for i, f in enumerate(frames[20:])]
+        np.testing.assert_allclose(np.stack([r.posterior for r in got]), np.stack(want),
+                                   rtol=0, atol=1e-6)
+
+
 def test_novel_frames_are_answered_novel_and_carry_no_evidence(run):
     model, paths = run
     online = OnlineRecognizer(model)

@@ -198,14 +198,14 @@ class OnlineRecognizer:
                 stamp, numbers.Real) or not math.isfinite(stamp)):
             raise InputError(f"stamp must be the frame's time in seconds (a finite number) "
                              f"or None; got {stamp!r}.")
+        try:
+            tiny = _tiny(frame)[None]  # (1, 24, 32) uint8
+        except Exception as exc:  # noqa: BLE001 (a decoder handed untrusted bytes)
+            return self._skipped(stamp, exc)  # before any reset: the filter stays as it was
         if stamp is not None and self._last_stamp is not None and (
                 stamp < self._last_stamp
                 or (self.max_gap is not None and stamp - self._last_stamp > self.max_gap)):
             self.reset()
-        try:
-            tiny = _tiny(frame)[None]  # (1, 24, 32) uint8
-        except Exception as exc:  # noqa: BLE001 (a decoder handed untrusted bytes)
-            return self._skipped(stamp, exc)
         if stamp is not None:
             self._last_stamp = stamp
         p, novel = self._proba_and_novel(tiny)  # (n_classes,), bool
