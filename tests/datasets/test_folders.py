@@ -211,6 +211,25 @@ def test_links_to_nothing_are_skipped_and_recorded(tmp_path):
         assert len(load_manifest(tmp_path / "m.csv")) == 1
 
 
+def test_a_room_that_is_a_link_to_a_folder_is_read_and_a_loop_is_not_followed(tmp_path):
+    """A room folder that is a link to where its images lie was left out without a word
+    (os.walk does not follow links); it is followed now, and a link back to a folder
+    it lies in (a loop) is not."""
+    elsewhere = tmp_path / "disk" / "corridor-frames"
+    elsewhere.mkdir(parents=True)
+    for i in range(3):
+        (elsewhere / f"{i}.jpg").write_bytes(b"")
+    root = tmp_path / "photos"
+    (root / "kitchen").mkdir(parents=True)
+    (root / "kitchen" / "1.jpg").write_bytes(b"")
+    (root / "corridor").symlink_to(elsewhere, target_is_directory=True)
+    (root / "kitchen" / "again").symlink_to(root, target_is_directory=True)   # a loop
+    (elsewhere / "up").symlink_to(tmp_path / "disk", target_is_directory=True)  # one more
+    idx = load_image_folder(root)
+    assert sorted(idx["label"].tolist()) == ["corridor"] * 3 + ["kitchen"]
+    assert idx.skipped == []
+
+
 def test_hidden_folders_and_files_are_no_rooms(tmp_path):
     """A notebook's .ipynb_checkpoints/ inside the data became a room of that name;
     hidden entries and __MACOSX/ are left out of an image folder."""

@@ -91,6 +91,23 @@ def test_links_in_a_tar_and_links_to_nothing_are_skipped_frames(tmp_path):
 
 
 
+def test_a_folder_s_links_to_folders_are_followed_once(tmp_path):
+    # predict FOLDER answered only the images beside a link to a folder of frames
+    cam = tmp_path / "elsewhere" / "cam"
+    cam.mkdir(parents=True)
+    for i in range(4):
+        (cam / f"{i}.jpeg").write_bytes(jpeg_bytes(40 + i))
+    folder = tmp_path / "frames"
+    folder.mkdir()
+    (folder / "a.jpeg").write_bytes(jpeg_bytes(40))
+    (folder / "cam").symlink_to(cam, target_is_directory=True)
+    (cam / "loop").symlink_to(folder, target_is_directory=True)
+    index = load_inputs([str(folder)])
+    assert sorted(s.split("/frames/", 1)[1] for s in index["source"]) == [
+        "a.jpeg", "cam/0.jpeg", "cam/1.jpeg", "cam/2.jpeg", "cam/3.jpeg"]
+    assert index.skipped == []
+
+
 def test_a_folder_s_unreadable_tars_are_recorded_and_tool_litter_left_out(tmp_path):
     """predict FOLDER: a .tar that is empty or cut inside its first header was dropped
     without a word (its frames missing from the answers); it is now a warning and a

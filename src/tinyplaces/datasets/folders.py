@@ -54,14 +54,29 @@ def hidden(name):
     return name.startswith(".") or name == "__MACOSX"
 
 
+def walk(root):
+    """``os.walk(root)`` in sorted (OS-independent) order, hidden files and folders
+    (:func:`hidden`) left out, following links to folders (a folder of images may be a
+    link to where they lie) but not a link back to a folder it lies in (a loop)."""
+    chains = {}
+    for folder, dirs, files in os.walk(root, followlinks=True):
+        chain = chains.pop(folder, frozenset()) | {os.path.realpath(folder)}
+        keep = []
+        for d in sorted(d for d in dirs if not hidden(d)):
+            real = os.path.realpath(os.path.join(folder, d))
+            if real not in chain:
+                keep.append(d)
+                chains[os.path.join(folder, d)] = chain
+        dirs[:] = keep
+        yield folder, dirs, sorted(f for f in files if not hidden(f))
+
+
 def _walk_files(root):
-    """All files under ``root``, as paths relative to it, in sorted (OS-independent)
-    order; hidden files and folders (:func:`hidden`) left out."""
+    """All files under ``root`` (:func:`walk`), as paths relative to it."""
     out = []
-    for folder, dirs, files in os.walk(root):
-        dirs[:] = sorted(d for d in dirs if not hidden(d))
+    for folder, _, files in walk(root):
         rel = Path(folder).relative_to(root)
-        out += [rel / f for f in sorted(files) if not hidden(f)]
+        out += [rel / f for f in files]
     return out
 
 

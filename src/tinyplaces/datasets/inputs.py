@@ -32,6 +32,7 @@ from tinyplaces.datasets.folders import (
     hidden,
     load_image_folder,
     load_manifest,
+    walk,
 )
 from tinyplaces.datasets.rosbag import LABEL_TOPIC, find_bags, is_bag, load_rosbag
 from tinyplaces.exceptions import InputError, InputNotFoundError
@@ -235,9 +236,9 @@ def load_inputs(inputs, *, topic=None):
             continue
         if p.is_dir():
             files, tars, unread = [], [], []
-            for f in p.rglob("*"):
-                if any(hidden(part) for part in f.relative_to(p).parts):
-                    continue                   # .ipynb_checkpoints/, ._x.jpg, __MACOSX/
+            # hidden ones left out (.ipynb_checkpoints/, ._x.jpg, __MACOSX/), links to
+            # folders followed (Path.rglob does not, before Python 3.13)
+            for f in (Path(folder) / name for folder, _, names in walk(p) for name in names):
                 if is_image(f.name) and (f.is_file() or dangling_link(f)):
                     files.append(f.as_posix())  # a link to nothing: a skipped frame
                 elif f.is_file() and f.suffix.lower() == ".tar" and tarfile.is_tarfile(f):

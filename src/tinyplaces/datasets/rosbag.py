@@ -65,9 +65,10 @@ def is_bag(path):
 def find_bags(folder):
     """The bags under ``folder``, in sorted order: ``.bag``, ``.db3`` and ``.mcap`` files,
     and ROS 2 bag folders (whose storage files are theirs, not bags of their own)."""
+    from tinyplaces.datasets.folders import walk
+
     out = []
-    for here, dirs, files in os.walk(folder):
-        dirs.sort()
+    for here, dirs, files in walk(folder):
         if "metadata.yaml" in files:
             out.append(Path(here))
             dirs[:] = []
