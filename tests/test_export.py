@@ -126,6 +126,9 @@ def test_export_command(tmp_path):
     result = CliRunner().invoke(app, ["export", str(tmp_path / "m.tp"), "-o",
                                       str(tmp_path / "m.onnx")])
     assert result.exit_code == 0, result.output
+    assert rec.novelty_ is not None
+    assert result.output.splitlines()[1].startswith("Not in the graph: the novelty model (a "
+                                                    "frame unlike the training frames gets")
     sess = ort.InferenceSession(str(tmp_path / "m.onnx"), providers=["CPUExecutionProvider"])
     np.testing.assert_allclose(sess.run(None, {"tiny": X[:5]})[0], rec.predict_proba(X[:5]),
                                atol=TOL, rtol=0)

@@ -413,3 +413,133 @@ def test_a_model_saved_before_both_layers_codes_and_the_last_two_statistics_load
     np.testing.assert_allclose(old.novelty_score(X[:50]),
                                old.novelty_._z(S[:, :8]).max(axis=1))
     assert old.predict(X[:5], novelty=True).shape == (5,)
+
+
+def _estimators(node, suffix):
+    """The JSON nodes of the estimators whose class name ends with ``suffix``."""
+    if isinstance(node, dict):
+        if node.get("__estimator__", "").endswith(suffix):
+            yield node
+        for value in node.values():
+            yield from _estimators(value, suffix)
+    elif isinstance(node, list):
+        for value in node:
+            yield from _estimators(value, suffix)
+
+
+def _fitted(tree, suffix):
+    return next(_estimators(tree, suffix))["fitted"]["__dict__"]
+
+
+def _negative_temperature(tree, arrays):
+    _fitted(tree, ".PlaceRecognizer")["temperature_"] = -1.0
+
+
+def _negative_transition(tree, arrays):
+    key = _fitted(tree, ".HMMFilter")["transmat_"]["__array__"]
+    t = arrays[key].copy()
+    t[0, :2] = [2.0, -1.0 - t[0, 2:].sum()]
+    arrays[key] = t
+
+
+def _nan_cut(tree, arrays):
+    _fitted(tree, ".NoveltyDetector")["novelty_threshold_"] = {"__float__": "nan"}
+
+
+def _nan_centre(tree, arrays):
+    key = _fitted(tree, ".NoveltyDetector")["center_"]["__array__"]
+    arrays[key] = np.full_like(arrays[key], np.nan)
+
+
+def _cut_whitening(tree, arrays):
+    key = _fitted(tree, ".ZCAWhitening")["components_"]["__array__"]
+    arrays[key] = arrays[key][:100]       # (100, 768): the product cannot be taken
+
+
+def _infinite_weights(tree, arrays):
+    key = _fitted(tree, ".LogisticRegression")["coef_"]["__array__"]
+    arrays[key] = np.full_like(arrays[key], np.inf)
+
+
+@pytest.fixture(scope="module")
+def recognizer_file(tmp_path_factory):
+    from tinyplaces import PlaceRecognizer
+
+    rng = np.random.default_rng(2)
+    protos = rng.random((3, 6, 8))
+    X = np.concatenate([np.clip(np.kron(p, np.ones((4, 4))) + 0.2 * rng.standard_normal(
+        (200, 24, 32)), 0, 1) for p in protos]).reshape(-1, 768).astype(np.float32)
+    y = np.repeat(["CR", "KT", "PA"], 200)
+    rec = PlaceRecognizer(hidden_layer_sizes=(24, 12), n_iter=2, fine_tune=False,
+                          whitening_params={"epsilon": 0.1},
+                          random_state=0).fit(X, y, lengths=[200, 200, 200])
+    return save(rec, tmp_path_factory.mktemp("model") / "rec.safetensors"), X
+
+
+@pytest.mark.parametrize("edit, match", [
+    (_negative_temperature, r"PlaceRecognizer .*temperature_ must be a positive number; "
+                            r"got -1\.0"),
+    (_negative_transition, r"HMMFilter .*HMMFilter.transmat_ must hold probabilities"),
+    (_nan_cut, r"NoveltyDetector .*novelty_threshold_ must be a number; got nan"),
+    (_nan_centre, r"novelty score that is not a number"),
+    (_cut_whitening, r"PlaceRecognizer cannot recognize a frame: "),
+    (_infinite_weights, r"gives no probabilities of its 3 classes"),
+])
+def test_an_edited_model_whose_values_cannot_work_is_refused_naming_them(
+        recognizer_file, edit, match, tmp_path):
+    """A file whose arrays were edited and its digest recomputed loaded and then gave
+    wrong answers without a word (a negative temperature turned every probability round;
+    a NaN cut called no frame novel), or failed at the first frame with NumPy's own
+    error; now load refuses it, naming the file, the part and what is wrong."""
+    from safetensors import safe_open
+    from safetensors.numpy import save as st_save
+
+    path, X = recognizer_file
+    assert load(path).predict(X[:3]).shape == (3,)      # the file as saved loads
+    with safe_open(str(path), framework="np") as f:
+        meta, arrays = f.metadata(), {k: f.get_tensor(k) for k in f.keys()}  # noqa: SIM118
+    tree = json.loads(meta["tree"])
+    edit(tree, arrays)
+    meta["tree"] = json.dumps(tree, separators=(",", ":"))
+    meta["sha256"] = _digest(meta["tree"], arrays)
+    forged = tmp_path / "forged.safetensors"
+    forged.write_bytes(st_save(arrays, metadata=meta))
+    with pytest.raises(ValueError, match=match) as caught:
+        load(forged)
+    message = str(caught.value)
+    assert message.startswith(f"{forged}: model file's ") and "\n" not in message
+
+
+def test_a_model_saved_by_an_older_scikit_learn_loads_without_its_removed_parameters(
+        data, tmp_path):
+    """scikit-learn 1.6 saved LogisticRegression(multi_class="deprecated"); a later
+    version removed the parameter and such files failed to load there. A removed
+    parameter at scikit-learn's "deprecated" value (its default, which changes nothing)
+    is dropped; at any other value the file is refused, naming both versions."""
+    import sklearn
+    from safetensors import safe_open
+    from safetensors.numpy import save as st_save
+
+    X, y = data
+    clf = LogisticRegression(max_iter=200).fit(X, y)
+    path = save(clf, tmp_path / "new.safetensors")
+    with safe_open(str(path), framework="np") as f:
+        meta, arrays = f.metadata(), {k: f.get_tensor(k) for k in f.keys()}  # noqa: SIM118
+    assert meta["sklearn_version"] == sklearn.__version__
+
+    def as_written_by(version, value):
+        tree = json.loads(meta["tree"])
+        tree["params"]["__dict__"]["a_removed_parameter"] = value
+        old = {**meta, "tree": json.dumps(tree, separators=(",", ":")),
+               "sklearn_version": version}
+        old["sha256"] = _digest(old["tree"], arrays)
+        out = tmp_path / f"{version}-{value}.safetensors"
+        out.write_bytes(st_save(arrays, metadata=old))
+        return out
+
+    back = load(as_written_by("1.6.1", "deprecated"))
+    np.testing.assert_array_equal(back.predict_proba(X), clf.predict_proba(X))
+    with pytest.raises(ValueError, match=r"unknown parameters \['a_removed_parameter'\] "
+                                         r"\(saved with scikit-learn 1\.6\.1; this is "
+                                         rf"scikit-learn {sklearn.__version__}\)"):
+        load(as_written_by("1.6.1", "ovr"))

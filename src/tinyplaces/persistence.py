@@ -27,6 +27,7 @@ import re
 from pathlib import Path
 
 import numpy as np
+import sklearn
 from sklearn.base import BaseEstimator
 
 from tinyplaces._atomic import write_bytes
@@ -198,15 +199,31 @@ def _decode(node, arrays):
             raise InputError(f"model file describes {node['__estimator__']} without a "
                              "dict of params and a dict of fitted attributes")
         valid = set(cls._get_param_names())        # from the signature of __init__
-        if set(params) - valid:
+        unknown = set(params) - valid
+        if unknown and node["__estimator__"] in _SKLEARN_ALLOWED:
+            # a parameter scikit-learn has since removed, saved at the value it gives
+            # parameters on their way out ("deprecated": the default, which changes
+            # nothing): LogisticRegression's multi_class, as scikit-learn 1.6 saved it
+            for name in [k for k in unknown if params[k] == "deprecated"]:
+                del params[name]
+                unknown.discard(name)
+        if unknown:
             raise InputError(f"model file gives {node['__estimator__']} unknown parameters "
-                             f"{sorted(set(params) - valid)}")
+                             f"{sorted(unknown)}")
         est = cls(**params)
         for key, value in fitted.items():
             if not _FITTED_NAME.match(key) or key in valid:
                 raise InputError(f"model file sets {key!r} on {node['__estimator__']}, "
                                  "which is not a fitted-attribute name")
             setattr(est, key, value)
+        check = getattr(est, "_check_loaded", None)  # the class's own invariants
+        if check is not None:
+            try:
+                check()
+            except InputError as exc:
+                raise InputError(f"model file's {node['__estimator__'].rsplit('.', 1)[1]} "
+                                 f"does not hold a working model: {exc} (a file written "
+                                 "by other code than tinyplaces.save)") from exc
         return est
     raise InputError(f"model file holds an unknown node with keys {sorted(node)}")
 
@@ -266,6 +283,7 @@ def save(obj, path):
         metadata["tinyplaces_version"] = __version__
     except ImportError:  # pragma: no cover
         pass
+    metadata["sklearn_version"] = sklearn.__version__
     path = Path(path)
     if path.is_dir():
         raise InputError(f"cannot save to {path}: it is a folder; give a file name, such as "
@@ -313,13 +331,16 @@ def load(path):
     if _digest(tree_json, arrays) != metadata.get("sha256"):
         raise InputError(f"{path} has been altered: its contents do not match the SHA-256 "
                          "digest recorded when it was saved")
+    saved = metadata.get("sklearn_version")
+    versions = (f" (saved with scikit-learn {saved}; this is scikit-learn "
+                f"{sklearn.__version__})" if saved and saved != sklearn.__version__ else "")
     try:
         model = _decode(json.loads(tree_json), arrays)
     except ValueError as exc:
-        raise InputError(f"{path}: {exc}") from exc
+        raise InputError(f"{path}: {exc}{versions}") from exc
     except (TypeError, KeyError, AttributeError, IndexError, RecursionError) as exc:
         raise InputError(f"{path} holds a malformed model description "
-                         f"({type(exc).__name__}: {exc})") from exc
+                         f"({type(exc).__name__}: {exc}){versions}") from exc
     if not isinstance(model, BaseEstimator):
         raise InputError(f"{path} holds no estimator at its top level")
     return model

@@ -91,6 +91,7 @@ def test_raw_images_of_every_encoding_equal_their_lossless_frames(tmp_path, kind
         (image(ts, kind, rgba, "rgba8", T0 + 5), rgba),
         (image(ts, kind, rgba[..., [2, 1, 0, 3]], "bgra8", T0 + 6), rgba),
         (image(ts, kind, rgb, "rgb8", T0 + 7, pad=5), rgb),   # rows padded: step > width
+        (image(ts, kind, gray, "8UC1", T0 + 8), gray),       # what some drivers call mono8
     ]
     bag = write_bag(bag_path(tmp_path, kind), kind,
                     [("/cam", RAW_T, msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec,
@@ -144,9 +145,10 @@ def test_one_camera_topic_is_taken_several_are_listed(tmp_path):
                                          r"/rear \(Image\)"):
         load_rosbag(bag)
     assert load_rosbag(bag, topic="/front")["member"].tolist() == [f"/front@{T0}"]
-    with pytest.raises(InputError, match="is a std_msgs/msg/String topic '/note'"):
+    with pytest.raises(InputError, match="its topic '/note' is a std_msgs/msg/String "
+                                         "topic, not a camera"):
         load_rosbag(bag, topic="/note")
-    with pytest.raises(InputError, match="has no such topic '/side'"):
+    with pytest.raises(InputError, match="it has no topic '/side'; its camera topics are"):
         load_rosbag(bag, topic="/side")
     only_text = write_bag(tmp_path / "b.bag", "ros1", msgs[2:])
     with pytest.raises(InputError, match="has no camera topic"):
@@ -248,6 +250,37 @@ def test_corrupt_messages_are_skipped_frames_with_their_stamp(tmp_path):
     ghost = type(idx)({**ghost.to_dict(), "member": [f"{CAM}@{T0 + 99}"]})
     with pytest.warns(FrameSkippedWarning, match=f"cannot read: no message {CAM}@{T0 + 99}"):
         assert TinyImages(on_error="skip").transform(ghost).shape == (0, 768)
+
+
+def test_a_message_of_an_encoding_not_read_is_a_skipped_frame_among_good_ones(tmp_path):
+    # one corrupt encoding field stopped the whole bag ('mono\x008', message 4 of 6)
+    ts = typestore("ros1")
+    gray = np.full((24, 32), 90, np.uint8)
+    msgs = [("/cam", RAW_T, T0 + i, image(ts, "ros1", gray, "mono\x008" if i == 3 else
+                                          "mono8", T0 + i)) for i in range(6)]
+    bag = write_bag(tmp_path / "a.bag", "ros1", msgs)
+    with pytest.warns(FrameSkippedWarning, match=rf"/cam@{T0 + 3}: Image encoding "
+                                                 r"'mono\\x008' is not read"):
+        idx = load_rosbag(bag)
+    assert len(idx) == 5 and len(idx.skipped) == 1
+    assert idx.skipped[0]["timestamp"] == pytest.approx((T0 + 3) / 1e9)
+    assert TinyImages().transform(idx).shape == (5, 768)
+
+
+def test_a_folder_s_unreadable_bag_is_a_record_and_the_others_are_read(tmp_path):
+    from tinyplaces.datasets import load_inputs
+
+    ts = typestore("ros1")
+    (tmp_path / "bags").mkdir()
+    write_bag(tmp_path / "bags" / "a.bag", "ros1",
+              [(CAM, CAM_T, T0 + i, compressed(ts, "ros1", _jpeg(50 + i), T0 + i))
+               for i in range(3)])
+    (tmp_path / "bags" / "b.bag").write_bytes(b"#ROSBAG V2.0\ngarbage")   # cut off
+    with pytest.warns(FrameSkippedWarning, match=r"b\.bag is not a readable ROS bag: .*"
+                                                 r"`rosbag reindex`\): not read"):
+        idx = load_inputs([str(tmp_path / "bags")])
+    assert len(idx) == 3 and [r["source"] for r in idx.skipped] == [
+        str(tmp_path / "bags" / "b.bag")]
 
 
 @pytest.mark.parametrize("compression", ["bz2", "lz4"])

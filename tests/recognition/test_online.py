@@ -232,10 +232,13 @@ def test_worker_processes_messages_and_counts_the_frames_it_drops(run):
     worker = FrameWorker(OnlineRecognizer(model), got.append).start()
     worker.submit(SimpleNamespace(encoding="yuv422", height=2, width=2, step=4,
                                   is_bigendian=0, data=b"0000"), 1.0)
-    time.sleep(0.3)
+    deadline = time.monotonic() + 60
+    while not got and time.monotonic() < deadline:   # however loaded the machine
+        time.sleep(0.01)
     worker.stop()
     assert got[0].decision == "skipped" and "yuv422" in got[0].error
     assert worker.error is None
+    assert worker.stats()["skipped"] == 1 and worker.stats()["processed"] == 1
 
 
 def test_posterior_json_names_the_rooms(run):

@@ -21,3 +21,10 @@ def export(
     to_onnx(rec, out)
     typer.echo(f"{out}: ONNX model, input 'tiny' (n, 768) float32 in [0, 1], output "
                f"'probabilities' (n, {len(rec.classes_)}) for {', '.join(map(str, rec.classes_))}")
+    left = [what for what, attr in (("the novelty model (a frame unlike the training "
+                                     "frames gets a room, never 'novel')", "novelty_"),
+                                    ("the HMM filter (each frame alone)", "hmm_"))
+            if getattr(rec, attr, None) is not None]
+    if left:
+        typer.echo(f"Not in the graph: {' and '.join(left)}; tinyplaces predict and the node "
+                   "have them.")

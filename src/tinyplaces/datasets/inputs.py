@@ -195,6 +195,21 @@ def _tar_frames(p, is_image, kinds):
     return parts
 
 
+def _folder_bags(bags, topic):
+    """The frames of a folder's bags; one that cannot be read (cut off, not a bag, no
+    readable camera topic) is a warning and a record, not the end of the others (as an
+    unreadable tar of a folder is)."""
+    parts, unread = [], []
+    for b in bags:
+        try:
+            parts.append(load_rosbag(b, topic=topic, labels=False))
+        except InputError as exc:
+            unread.append({"source": str(b), "member": "",
+                           "reason": f"{' '.join(str(exc).split())}{NOT_READ}"})
+    warn_skipped(unread, stacklevel=4)
+    return parts + ([FrameIndex(skipped=unread)] if unread else [])
+
+
 def load_inputs(inputs, *, topic=None):
     """A FrameIndex over image files, image folders, COLD sequences (folders or tars) and
     ROS bags.
@@ -255,7 +270,7 @@ def load_inputs(inputs, *, topic=None):
                 parts.append(FrameIndex(skipped=unread))
             bags = find_bags(p)
             if not files and not tars and bags:
-                parts += [load_rosbag(b, topic=topic, labels=False) for b in bags]
+                parts += _folder_bags(bags, topic)
                 continue
             if bags:
                 warnings.warn(f"{p} holds image files and {len(bags)} ROS bags: the bags "

@@ -37,7 +37,7 @@ from tinyplaces.datasets._sources import warn_skipped
 from tinyplaces.datasets.rosimage import (
     COMPRESSED_TYPE,
     IMAGE_TYPE,
-    check_image_message,
+    image_message_problem,
     message_frame,
 )
 from tinyplaces.exceptions import InputError, InputNotFoundError
@@ -106,8 +106,11 @@ class _Bag:
             self.reader = AnyReader([Path(path)], default_typestore=typestore)
             self.reader.open()
         except Exception as exc:  # noqa: BLE001 (rosbags raises many kinds on a bad file)
+            mend = ("rosbag reindex" if str(path).lower().endswith(".bag")
+                    else "ros2 bag reindex")
             raise InputError(f"{path} is not a readable ROS bag: {type(exc).__name__}: "
-                             f"{exc}") from None
+                             f"{exc} (a bag cut off while it was recorded can often be "
+                             f"mended with `{mend}`)") from None
         self.topics = {name: info.msgtype for name, info in self.reader.topics.items()}
 
     def messages(self, topic, start=None, stop=None):
@@ -240,10 +243,9 @@ def _image_topic(bag, topic):
         raise InputError(f"{bag.path} has {len(images)} camera topics: {listing}; choose "
                          "one (topic=..., --topic on the command line).")
     if topic not in images:
-        what = (f"is a {bag.topics[topic]} topic" if topic in bag.topics
-                else "has no such topic")
-        raise InputError(f"{bag.path} {what} {topic!r}; its camera topics are "
-                         f"{listing or 'none'}.")
+        what = (f"its topic {topic!r} is a {bag.topics[topic]} topic, not a camera topic"
+                if topic in bag.topics else f"it has no topic {topic!r}")
+        raise InputError(f"{bag.path}: {what}; its camera topics are {listing or 'none'}.")
     return topic
 
 
@@ -409,7 +411,7 @@ def load_rosbag(path, topic=None, labels=None, *, max_gap=None):
     source = str(path)
     bag = open_bag(source)
     topic = _image_topic(bag, topic)
-    rows, skipped, seen = [], [], {}
+    rows, skipped, refused, seen = [], [], [], {}
     for t, raw, msgtype in bag.messages(topic):
         k = seen[t] = seen.get(t, -1) + 1
         member = member_name(topic, t, k)
@@ -420,8 +422,16 @@ def load_rosbag(path, topic=None, labels=None, *, max_gap=None):
             skipped.append({"source": source, "member": member, "timestamp": t / 1e9,
                             "reason": f"cannot decode: {type(exc).__name__}: {exc}"})
             continue
-        check_image_message(msg, f"{source} topic {topic}")
+        problem = image_message_problem(msg)
+        if problem is not None:   # one corrupt message is a skipped frame
+            refused.append({"source": source, "member": member, "timestamp": stamp / 1e9,
+                            "reason": problem})
+            continue
         rows.append((stamp, t, member))
+    if refused and not rows:   # the topic's encoding: not a frame's fault, the bag's
+        raise InputError(f"{source} topic {topic}: {refused[0]['reason']}"
+                         + (f" (all {len(refused)} messages)." if len(refused) > 1 else "."))
+    skipped += refused
     rows.sort()
     stamps_ns = np.array([r[0] for r in rows], dtype=np.int64)
     times_ns = np.array([r[1] for r in rows], dtype=np.int64)

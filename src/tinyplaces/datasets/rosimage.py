@@ -25,7 +25,7 @@ import numpy as np
 
 from tinyplaces.exceptions import InputError
 
-__all__ = ["COMPRESSED_TYPE", "ENCODINGS", "IMAGE_TYPE", "check_image_message",
+__all__ = ["COMPRESSED_TYPE", "ENCODINGS", "IMAGE_TYPE", "image_message_problem",
            "message_frame", "raw_image"]
 
 IMAGE_TYPE = "sensor_msgs/msg/Image"
@@ -34,6 +34,7 @@ COMPRESSED_TYPE = "sensor_msgs/msg/CompressedImage"
 # encoding -> (bytes per channel, channels, channel order to R, G, B[, A], PIL mode)
 ENCODINGS = {
     "mono8": (1, 1, None, "L"),
+    "8uc1": (1, 1, None, "L"),       # what some drivers call mono8
     "mono16": (2, 1, None, "I;16"),
     "rgb8": (1, 3, None, "RGB"),
     "bgr8": (1, 3, [2, 1, 0], "RGB"),
@@ -46,25 +47,26 @@ def _is_compressed(msg):
     return hasattr(msg, "format") and not hasattr(msg, "encoding")
 
 
-def check_image_message(msg, where="the message"):
-    """Refuse, naming ``where`` and the encoding, an image message tinyplaces cannot read.
+def image_message_problem(msg):
+    """Why tinyplaces cannot read the image message ``msg``, or None.
 
     ``msg`` is a ``sensor_msgs/Image`` or ``sensor_msgs/CompressedImage`` (any object with
     their fields). Checks the encoding (``Image``) or the format (``CompressedImage``:
     JPEG or PNG, or empty, when the bytes tell); the pixel data are checked when the
-    frame is decoded, so that a corrupt message is a skipped frame, not an error.
+    frame is decoded.
     """
     if _is_compressed(msg):
         fmt = str(msg.format).strip().lower()
         if "compresseddepth" in fmt or (fmt and not any(k in fmt for k in
                                                         ("jpeg", "jpg", "png"))):
-            raise InputError(f"{where}: CompressedImage format {msg.format!r} is not read; "
-                             "tinyplaces reads JPEG and PNG camera images.")
-        return
+            return (f"CompressedImage format {msg.format!r} is not read; tinyplaces reads "
+                    "JPEG and PNG camera images")
+        return None
     enc = str(msg.encoding).strip().lower()
     if enc not in ENCODINGS:
-        raise InputError(f"{where}: Image encoding {msg.encoding!r} is not read; the "
-                         f"encodings read are {', '.join(ENCODINGS)}.")
+        return (f"Image encoding {msg.encoding!r} is not read; the encodings read are "
+                f"{', '.join(ENCODINGS)}")
+    return None
 
 
 def raw_image(msg):

@@ -700,6 +700,14 @@ class NoveltyDetector(BaseEstimator):
         self.statistics = statistics
         self.below_cut = below_cut
 
+    def _check_loaded(self):
+        """What :func:`tinyplaces.load` asks of a detector read from a file: a cut that
+        is a number (a NaN cut calls no frame novel)."""
+        cut = getattr(self, "novelty_threshold_", None)
+        if cut is not None and not (isinstance(cut, Real) and not np.isnan(cut)):
+            raise InputError(f"NoveltyDetector.novelty_threshold_ must be a number; got "
+                             f"{cut!r}.")
+
     def _check(self, S, fitted=True):
         S = np.asarray(S, dtype=np.float64)
         # a detector saved before the later statistics existed also scores the matrices

@@ -296,6 +296,7 @@ class FrameWorker:
         self.latencies = []
         self.service_times = []
         self.processed = 0
+        self.skipped = 0   # of the processed: frames that could not be decoded
         self._thread = None
         self._stop = threading.Event()
         self.error = None
@@ -342,13 +343,15 @@ class FrameWorker:
             self.latencies.append(result.latency)
             self.service_times.append(t_out - t_taken)
             self.processed += 1
+            self.skipped += result.decision == "skipped"
 
     def stats(self):
-        """``{"received", "processed", "dropped", "latency_median_ms", "latency_p99_ms",
-        "service_median_ms", "service_p99_ms", "service_max_ms"}`` so far (times None
-        before any frame)."""
+        """``{"received", "processed", "skipped", "dropped", "latency_median_ms",
+        "latency_p99_ms", "service_median_ms", "service_p99_ms", "service_max_ms"}`` so far
+        (``skipped``: processed frames that could not be decoded; times None before any
+        frame)."""
         out = {"received": self.slot.put_count, "processed": self.processed,
-               "dropped": self.slot.dropped}
+               "skipped": self.skipped, "dropped": self.slot.dropped}
         for name, times in (("latency", self.latencies), ("service", self.service_times)):
             t = np.asarray(times) * 1e3
             out[f"{name}_median_ms"] = float(np.median(t)) if t.size else None

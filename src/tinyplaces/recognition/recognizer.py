@@ -939,6 +939,43 @@ class PlaceRecognizer(ClassifierMixin, TransformerMixin, BaseEstimator):
             dbn.layers_[0].components_.dtype, copy=False))
         self.novelty_neighbours_ = CodeNeighbours().fit(top_codes(dbn, first))
 
+    def _check_loaded(self):
+        """What :func:`tinyplaces.load` asks of a recognizer read from a file (after its
+        parts passed their own checks): a positive temperature (a negative one turns
+        every probability round), a filter of its classes, and that it recognizes:
+        three probe frames give probabilities (finite, summing to 1, one per class) and
+        novelty scores that are numbers. Arrays whose shapes disagree fail here, named,
+        not at the first frame."""
+        t = getattr(self, "temperature_", 1.0)
+        if isinstance(t, bool) or not isinstance(t, Real) or not (np.isfinite(t) and t > 0):
+            raise InputError(f"PlaceRecognizer.temperature_ must be a positive number; got "
+                             f"{t!r}.")
+        if not hasattr(self, "classes_"):
+            return
+        k = len(self.classes_)
+        hmm = getattr(self, "hmm_", None)
+        if hmm is not None and len(getattr(hmm, "classes_", ())) != k:
+            raise InputError(f"PlaceRecognizer.hmm_ filters "
+                             f"{len(getattr(hmm, 'classes_', ()))} classes, not its {k}.")
+        rng = np.random.default_rng(0)
+        ramp = np.linspace(0, 255, 32)[None, :].repeat(24, axis=0)
+        probe = np.stack([ramp, 255 - ramp, rng.integers(0, 256, (24, 32))]).astype(np.uint8)
+        try:
+            with np.errstate(all="ignore"):   # what is not finite is named below
+                P = np.asarray(self.predict_proba(probe))
+                scores = (np.asarray(self.novelty_score(probe))
+                          if getattr(self, "novelty_", None) is not None else np.zeros(3))
+        except Exception as exc:  # noqa: BLE001 (whatever the arrays' disagreement raises)
+            raise InputError(f"PlaceRecognizer cannot recognize a frame: "
+                             f"{type(exc).__name__}: {exc}") from exc
+        if (P.shape != (3, k) or not np.isfinite(P).all()
+                or not np.allclose(P.sum(axis=1), 1.0, atol=1e-4)):
+            raise InputError(f"PlaceRecognizer gives no probabilities of its {k} classes "
+                             f"for a frame (shape {P.shape}, finite: "
+                             f"{bool(np.isfinite(P).all())}).")
+        if scores.shape != (3,) or np.isnan(scores).any():
+            raise InputError("PlaceRecognizer gives a novelty score that is not a number.")
+
     def _novelty_whiten(self, T):
         if self._step("whiten") is not None:
             return self._whiten(T)

@@ -285,6 +285,25 @@ class HMMFilter(BaseEstimator):
 
     # -- online -------------------------------------------------------------------------
 
+    def _check_loaded(self):
+        """What :func:`tinyplaces.load` asks of a filter read from a file: its
+        probabilities are probabilities, of as many states as classes."""
+        if not hasattr(self, "classes_"):
+            return
+        k = len(self.classes_)
+        for name, shape in (("transmat_", (k, k)), ("startprob_", (k,)),
+                            ("class_prior_", (k,))):
+            a = getattr(self, name, None)
+            if not isinstance(a, np.ndarray) or a.shape != shape or a.dtype.kind != "f":
+                raise InputError(f"HMMFilter.{name} must be a float array of shape {shape} "
+                                 f"({k} classes); got "
+                                 f"{getattr(a, 'shape', type(a).__name__)}.")
+            if (not np.isfinite(a).all() or (a < 0).any()
+                    or not np.allclose(a.sum(axis=-1), 1.0, rtol=0, atol=1e-6)):
+                raise InputError(f"HMMFilter.{name} must hold probabilities (finite, not "
+                                 f"negative, {'each row ' if a.ndim == 2 else ''}summing "
+                                 "to 1).")
+
     def reset(self):
         """Forget the past: the next :meth:`update` starts a new sequence."""
         self._alpha = None

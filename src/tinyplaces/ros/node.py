@@ -11,7 +11,10 @@ with ``compressed``) and publishes, for every frame it processes::
 
 (``~`` is the node's name, ``/tinyplaces`` by default: ``/tinyplaces/place``). A frame
 that cannot be decoded is published on ``~posterior`` with ``"decision": "skipped"`` and
-its ``"error"``, and not on ``~place``. There is no standard typed message for a posterior
+its ``"error"``, and not on ``~place``; the node's log warns of it (at most every 10 s)
+and the stats count it (``skipped``). A header stamp of zero (a camera driver that does
+not stamp) is replaced by the time the message arrives, as the bag loader takes the time
+the bag recorded it. There is no standard typed message for a posterior
 over named classes in ROS 1's common messages (``vision_msgs`` is not packaged in Debian),
 hence the JSON.
 
@@ -105,6 +108,9 @@ def run_node(model_path, topic, *, compressed=None, threshold=None, temporal=Non
             pub_posterior.publish(String(data=posterior_json(result)))
             if result.decision != "skipped":
                 pub_place.publish(String(data=result.decision))
+            else:   # nothing on ~place: say why, at most every 10 s
+                rospy.logwarn_throttle(10, f"tinyplaces: a frame was skipped (stamp "
+                                           f"{result.stamp}): {result.error}")
         except rospy.ROSException:
             if not rospy.is_shutdown():  # topics close at shutdown: the frame is moot
                 raise
@@ -112,7 +118,8 @@ def run_node(model_path, topic, *, compressed=None, threshold=None, temporal=Non
     worker = FrameWorker(recognizer, publish).start()
 
     def on_frame(msg):
-        worker.submit(msg, msg.header.stamp.to_sec())
+        # an unstamped frame: its arrival time (the loader takes the bag's record time)
+        worker.submit(msg, msg.header.stamp.to_sec() or rospy.get_time())
 
     kind = sensor_msgs.CompressedImage if compressed else sensor_msgs.Image
     rospy.Subscriber(topic, kind, on_frame, queue_size=None, buff_size=_BUFF_SIZE,
