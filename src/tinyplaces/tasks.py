@@ -221,10 +221,11 @@ def _plot_runs(index, y, rec, P, H, threshold, folder, model, max_runs):
 
 
 def predict_frames(model_path, inputs, *, threshold=None, temporal=False, novelty=True,
-                   topic=None):
+                   topic=None, max_gap=None):
     """One decision per frame, in input order: dicts with ``frame``, ``probabilities``
     (room -> p), ``novelty`` (the novelty score), ``decision`` and ``accepted``.
-    ``topic``: the camera topic of ROS bags that have several.
+    ``topic``: the camera topic of ROS bags that have several; ``max_gap``: seconds
+    between a bag's stamps that start a new run of the filter (as the node's).
 
     With ``novelty`` (and a model that has a novelty model), frames unlike the training
     frames are answered ``"novel"`` (not accepted; the temporal filter passes over them
@@ -252,7 +253,7 @@ def predict_frames(model_path, inputs, *, threshold=None, temporal=False, novelt
                       "no frame is called novel; train it again to have one.", UserWarning,
                       stacklevel=2)
     novelty = novelty and hasattr(rec, "novelty_")
-    index = load_inputs(inputs, topic=topic)
+    index = load_inputs(inputs, topic=topic, max_gap=max_gap)
     reader = TinyImages(on_error="skip")
     X = reader.transform(index)
     bad = {rec_["position"]: rec_["reason"] for rec_ in reader.skipped_}

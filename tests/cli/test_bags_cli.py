@@ -136,6 +136,33 @@ def test_predict_on_folders_of_bags_and_several_camera_topics(model, bags, tmp_p
     assert len(_predict(model, two, extra=["--topic", "/rear"])) == 4
 
 
+def test_predict_max_gap_starts_a_new_run_of_the_filter_as_the_node_does(model, bags):  # noqa: F811
+    """--max-gap: the node's runs, offline. Longer than the whole run: the same as
+    without; shorter than the frames' spacing: every frame a run of its own, the filter's
+    first step on that frame's probabilities."""
+    from tinyplaces import load
+
+    bag = bags["ros1"][0]
+    whole = _predict(model, bag)
+    assert _predict(model, bag, extra=["--max-gap", "1e9"]) == whole
+    alone = _predict(model, bag, extra=["--max-gap", "1e-6"])
+    # no frame here is novel (a novel frame would be passed over, not a run's first step)
+    assert "novel" not in {r["decision"] for r in alone}
+    hmm = load(model).hmm_
+    for got, row in zip(alone, _predict_single(model, bag), strict=True):
+        want = hmm.reset().update(np.array(list(row["probabilities"].values())))
+        np.testing.assert_allclose(list(got["probabilities"].values()), want, atol=1e-6)
+    assert alone[0] == whole[0] and alone != whole
+    res = runner.invoke(app, ["predict", str(model), str(bag), "--max-gap", "0"])
+    assert res.exit_code == 1 and "max_gap must be a positive number" in res.output
+
+
+def _predict_single(model, bag):  # noqa: F811
+    res = runner.invoke(app, ["predict", str(model), str(bag), "--format", "jsonl"])
+    assert res.exit_code == 0, res.output
+    return [json.loads(line) for line in res.output.splitlines() if line.startswith("{")]
+
+
 def test_tinyfy_a_bag(bags, tmp_path):
     res = runner.invoke(app, ["tinyfy", str(bags["mcap"]), str(tmp_path / "store"), "-q"])
     assert res.exit_code == 0, res.output

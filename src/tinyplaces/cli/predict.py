@@ -27,6 +27,9 @@ def predict(
         help="Answer 'novel' for frames unlike the training frames (a covered or failed "
              "camera, a room of a kind never seen).")] = True,
     topic: TopicOption = None,
+    max_gap: Annotated[float | None, typer.Option(
+        "--max-gap", help="ROS bags: seconds between stamps that start a new run of the "
+                          "filter (as the node's --max-gap; default: none).")] = None,
 ):
     """Print frame, probabilities, novelty score, decision and accepted for every frame.
 
@@ -39,7 +42,7 @@ def predict(
         raise InputError(f"--format must be csv or jsonl; got {fmt!r}.")
     writer = None
     for row in predict_frames(model, inputs, threshold=threshold, temporal=temporal,
-                              novelty=novelty, topic=topic):
+                              novelty=novelty, topic=topic, max_gap=max_gap):
         if fmt == "jsonl":
             typer.echo(json.dumps(row))
             continue

@@ -195,14 +195,14 @@ def _tar_frames(p, is_image, kinds):
     return parts
 
 
-def _folder_bags(bags, topic):
+def _folder_bags(bags, topic, max_gap=None):
     """The frames of a folder's bags; one that cannot be read (cut off, not a bag, no
     readable camera topic) is a warning and a record, not the end of the others (as an
     unreadable tar of a folder is)."""
     parts, unread = [], []
     for b in bags:
         try:
-            parts.append(load_rosbag(b, topic=topic, labels=False))
+            parts.append(load_rosbag(b, topic=topic, labels=False, max_gap=max_gap))
         except InputError as exc:
             unread.append({"source": str(b), "member": "",
                            "reason": f"{' '.join(str(exc).split())}{NOT_READ}"})
@@ -210,7 +210,7 @@ def _folder_bags(bags, topic):
     return parts + ([FrameIndex(skipped=unread)] if unread else [])
 
 
-def load_inputs(inputs, *, topic=None):
+def load_inputs(inputs, *, topic=None, max_gap=None):
     """A FrameIndex over image files, image folders, COLD sequences (folders or tars) and
     ROS bags.
 
@@ -222,11 +222,12 @@ def load_inputs(inputs, *, topic=None):
     read like tars given directly; a run of image files given one by one is one sequence
     in the order given. In a COLD sequence only ``std_cam/`` frames are taken. A ROS bag
     is one sequence, its camera topic's frames (``topic``, needed when it has several) in
-    header-stamp order; a folder holding bags and no images is read as its bags (in one
-    that holds both, the bags are left out with a warning: a simulated world's bags are
-    copies of its images). In a folder, a ``.tar`` that cannot be read as one is skipped
-    with a warning and recorded; hidden files and folders and ``__MACOSX/`` are not
-    frames and are left out.
+    header-stamp order (split where the stamps are more than ``max_gap`` seconds apart,
+    when given: the node's ``--max-gap``); a folder holding bags and no images is read as
+    its bags (in one that holds both, the bags are left out with a warning: a simulated
+    world's bags are copies of its images). In a folder, a ``.tar`` (or a bag) that
+    cannot be read as one is skipped with a warning and recorded; hidden files and
+    folders and ``__MACOSX/`` are not frames and are left out.
     """
     def is_image(name):
         return Path(name).suffix.lower() in IMAGE_EXTENSIONS
@@ -247,7 +248,7 @@ def load_inputs(inputs, *, topic=None):
             continue
         run += 1
         if is_bag(p):
-            parts.append(load_rosbag(p, topic=topic, labels=False))
+            parts.append(load_rosbag(p, topic=topic, labels=False, max_gap=max_gap))
             continue
         if p.is_dir():
             files, tars, unread = [], [], []
@@ -270,7 +271,7 @@ def load_inputs(inputs, *, topic=None):
                 parts.append(FrameIndex(skipped=unread))
             bags = find_bags(p)
             if not files and not tars and bags:
-                parts += _folder_bags(bags, topic)
+                parts += _folder_bags(bags, topic, max_gap)
                 continue
             if bags:
                 warnings.warn(f"{p} holds image files and {len(bags)} ROS bags: the bags "
