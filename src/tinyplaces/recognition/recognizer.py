@@ -943,9 +943,9 @@ class PlaceRecognizer(ClassifierMixin, TransformerMixin, BaseEstimator):
         """What :func:`tinyplaces.load` asks of a recognizer read from a file (after its
         parts passed their own checks): a positive temperature (a negative one turns
         every probability round), a filter of its classes, and that it recognizes:
-        three probe frames give probabilities (finite, summing to 1, one per class) and
-        novelty scores that are numbers. Arrays whose shapes disagree fail here, named,
-        not at the first frame."""
+        three probe frames give probabilities (finite, summing to 1, one per class; an
+        SVM head: finite margins) and novelty scores that are numbers. Arrays whose
+        shapes disagree fail here, named, not at the first frame."""
         t = getattr(self, "temperature_", 1.0)
         if isinstance(t, bool) or not isinstance(t, Real) or not (np.isfinite(t) and t > 0):
             raise InputError(f"PlaceRecognizer.temperature_ must be a positive number; got "
@@ -960,16 +960,21 @@ class PlaceRecognizer(ClassifierMixin, TransformerMixin, BaseEstimator):
         rng = np.random.default_rng(0)
         ramp = np.linspace(0, 255, 32)[None, :].repeat(24, axis=0)
         probe = np.stack([ramp, 255 - ramp, rng.integers(0, 256, (24, 32))]).astype(np.uint8)
+        svm = getattr(self, "head", "softmax") != "softmax"   # margins, no probabilities
         try:
             with np.errstate(all="ignore"):   # what is not finite is named below
-                P = np.asarray(self.predict_proba(probe))
+                P = np.asarray(self.decision_function(probe) if svm
+                               else self.predict_proba(probe))
                 scores = (np.asarray(self.novelty_score(probe))
                           if getattr(self, "novelty_", None) is not None else np.zeros(3))
         except Exception as exc:  # noqa: BLE001 (whatever the arrays' disagreement raises)
             raise InputError(f"PlaceRecognizer cannot recognize a frame: "
                              f"{type(exc).__name__}: {exc}") from exc
-        if (P.shape != (3, k) or not np.isfinite(P).all()
-                or not np.allclose(P.sum(axis=1), 1.0, atol=1e-4)):
+        if svm and (len(P) != 3 or not np.isfinite(P).all()):
+            raise InputError(f"PlaceRecognizer gives no margins of its {k} classes for a "
+                             f"frame (shape {P.shape}, finite: {bool(np.isfinite(P).all())}).")
+        if not svm and (P.shape != (3, k) or not np.isfinite(P).all()
+                        or not np.allclose(P.sum(axis=1), 1.0, atol=1e-4)):
             raise InputError(f"PlaceRecognizer gives no probabilities of its {k} classes "
                              f"for a frame (shape {P.shape}, finite: "
                              f"{bool(np.isfinite(P).all())}).")
