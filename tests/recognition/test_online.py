@@ -220,7 +220,9 @@ def test_worker_processes_messages_and_counts_the_frames_it_drops(run):
     for k in range(40):
         worker.submit(_raw_message(arrays[k % 10]), float(k))
         time.sleep(0.005)
-    time.sleep(0.2)
+    deadline = time.monotonic() + 60     # the last frame taken, however loaded the machine
+    while worker.processed + worker.slot.dropped < 40 and time.monotonic() < deadline:
+        time.sleep(0.01)
     worker.stop()
     stats = worker.stats()
     assert stats["dropped"] > 20 and stats["processed"] + stats["dropped"] == 40
