@@ -11,7 +11,10 @@ Loading parses JSON and raw arrays only. The classes it may construct are allow-
 (``coef_``) are set on them. Nothing in the file is ever executed. A truncated, altered or
 foreign file raises ``ValueError`` saying which. The digest detects damage, not malice:
 whoever forges a file can recompute it (the allow-list is what keeps a forged file
-harmless).
+harmless). What a file's values must satisfy to work is checked on load by the classes
+that hold them (``_check_loaded``: a positive temperature, a filter's probabilities, a
+numeric novelty cut, a recognizer's probe of three frames), so an edited file is refused
+naming the part, not answered wrongly.
 
 What is saved of an estimator: ``get_params(deep=False)`` and every public attribute
 ending in ``_`` (scikit-learn's fitted state). Private optimiser state (momentum
