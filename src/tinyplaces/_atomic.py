@@ -98,14 +98,25 @@ def _dead_siblings(path, kinds=_KINDS):
     return found
 
 
+def _pid_of(sibling, path, kind):
+    return sibling.name[len(f".{path.name}.{kind}-{_HOST}-"):].split("-", 1)[0]
+
+
 def restore_aside(path):
     """Where ``path`` is missing because a writer, now gone, had renamed the old version
     aside and was killed before renaming the new one in, rename the old version back.
-    Returns True if it did. (Only where :func:`replace_folder` cannot exchange names.)"""
+    Returns True if it did. (Only where :func:`replace_folder` cannot exchange names.)
+
+    Such a writer leaves both its new version (``tmp``) and the old one (``old``); one
+    killed after its swap leaves only the old one, which is then not put back (the
+    target was removed since, by someone else)."""
     path = Path(path)
     if os.path.lexists(path):
         return False
+    interrupted = {_pid_of(t, path, "tmp") for t in _dead_siblings(path, ("tmp",))}
     for old in _dead_siblings(path, ("old",)):
+        if _pid_of(old, path, "old") not in interrupted:
+            continue
         try:
             os.rename(old, path)
             return True

@@ -9,6 +9,7 @@ DATA is read by :func:`tinyplaces.preprocessing.cache.load_tiny` (decoded once i
 cache), INPUT by :func:`tinyplaces.datasets.inputs.load_inputs`.
 """
 
+import math
 import time
 import warnings
 from pathlib import Path
@@ -220,12 +221,28 @@ def _plot_runs(index, y, rec, P, H, threshold, folder, model, max_runs):
     return [f for fig in figures for f in (fig["path"], fig["timeline"]) if f], notes
 
 
+def split_at_gaps(runs, stamps, max_gap):
+    """Run labels of frames in order: a new run where ``runs`` changes, and where a
+    frame's stamp is more than ``max_gap`` seconds after the one before it or before it
+    (stamps going back: a bag played again), as :class:`OnlineRecognizer` resets. NaN
+    stamps (frames without a time) split nothing."""
+    runs = np.asarray(runs)
+    stamps = np.asarray(stamps, dtype=float)
+    new = np.ones(len(runs), dtype=bool)
+    if len(runs) > 1:
+        gap = np.diff(stamps)
+        new[1:] = (runs[1:] != runs[:-1]) | (gap > max_gap) | (gap < 0)
+    return np.cumsum(new)
+
+
 def predict_frames(model_path, inputs, *, threshold=None, temporal=False, novelty=True,
                    topic=None, max_gap=None):
     """One decision per frame, in input order: dicts with ``frame``, ``probabilities``
     (room -> p), ``novelty`` (the novelty score), ``decision`` and ``accepted``.
-    ``topic``: the camera topic of ROS bags that have several; ``max_gap``: seconds
-    between a bag's stamps that start a new run of the filter (as the node's).
+    ``topic``: the camera topic of ROS bags that have several; ``max_gap`` (with
+    ``temporal``): seconds between the stamps of two frames read (a bag's, a COLD or IDOL
+    name's) that start a new run of the filter, as the node's ``--max-gap`` does (a frame
+    that cannot be decoded is no run's end or start).
 
     With ``novelty`` (and a model that has a novelty model), frames unlike the training
     frames are answered ``"novel"`` (not accepted; the temporal filter passes over them
@@ -241,6 +258,14 @@ def predict_frames(model_path, inputs, *, threshold=None, temporal=False, novelt
     from tinyplaces.preprocessing import TinyImages
 
     check_threshold(threshold, "--threshold")
+    if max_gap is not None:
+        if isinstance(max_gap, bool) or not isinstance(max_gap, (int, float)) or not (
+                math.isfinite(max_gap) and max_gap > 0):
+            raise InputError(f"--max-gap must be a positive number of seconds; got "
+                             f"{max_gap!r}.")
+        if not temporal:
+            raise InputError("--max-gap starts new runs of the temporal filter: give "
+                             "--temporal too.")
     rec = load_recognizer(model_path)
     svm = rec.head != "softmax"
     if svm and (threshold is not None or temporal):
@@ -253,7 +278,7 @@ def predict_frames(model_path, inputs, *, threshold=None, temporal=False, novelt
                       "no frame is called novel; train it again to have one.", UserWarning,
                       stacklevel=2)
     novelty = novelty and hasattr(rec, "novelty_")
-    index = load_inputs(inputs, topic=topic, max_gap=max_gap)
+    index = load_inputs(inputs, topic=topic)
     reader = TinyImages(on_error="skip")
     X = reader.transform(index)
     bad = {rec_["position"]: rec_["reason"] for rec_ in reader.skipped_}
@@ -273,8 +298,11 @@ def predict_frames(model_path, inputs, *, threshold=None, temporal=False, novelt
         decisions = rec.predict(X) if n_good else []
     else:
         if temporal and n_good:
-            P = rec.hmm_.predict_proba(
-                P, run_lengths(np.asarray(index["sequence_id"])[good]), novel=novel)
+            runs = np.asarray(index["sequence_id"])[good]
+            if max_gap is not None:
+                runs = split_at_gaps(runs, np.asarray(index["timestamp"], float)[good],
+                                     max_gap)
+            P = rec.hmm_.predict_proba(P, run_lengths(runs), novel=novel)
         decisions = decide(P, rec.classes_, threshold=threshold,
                            unknown_label=rec.unknown_label) if n_good else []
     if n_good:

@@ -153,8 +153,46 @@ def test_predict_max_gap_starts_a_new_run_of_the_filter_as_the_node_does(model, 
         want = hmm.reset().update(np.array(list(row["probabilities"].values())))
         np.testing.assert_allclose(list(got["probabilities"].values()), want, atol=1e-6)
     assert alone[0] == whole[0] and alone != whole
-    res = runner.invoke(app, ["predict", str(model), str(bag), "--max-gap", "0"])
-    assert res.exit_code == 1 and "max_gap must be a positive number" in res.output
+    for bad in ("0", "-5", "nan"):
+        res = runner.invoke(app, ["predict", str(model), str(bag), "--temporal",
+                                  "--max-gap", bad])
+        assert res.exit_code == 1 and "--max-gap must be a positive number" in res.output
+    res = runner.invoke(app, ["predict", str(model), str(bag), "--max-gap", "2"])
+    assert res.exit_code == 1 and "give --temporal too" in res.output
+    # a typo in --topic on a folder of bags is an error, not every bag skipped
+    res = runner.invoke(app, ["predict", str(model), str(bags["folder"]), "--topic", "/typo"])
+    assert res.exit_code == 1 and "it has no topic '/typo'" in res.output
+
+
+def test_predict_max_gap_equals_the_online_loop_around_a_frame_it_cannot_read(model, bags,  # noqa: F811
+                                                                            tmp_path):
+    """A frame that cannot be decoded is no run's end or start offline either: the runs
+    are split over the frames read, as OnlineRecognizer (the node) does."""
+    from tinyplaces import load
+    from tinyplaces.datasets import load_rosbag, read_frame_bytes
+    from tinyplaces.recognition import OnlineRecognizer
+
+    idx = load_rosbag(bags["ros1"][0])
+    data = [read_frame_bytes(s, m) for s, m in zip(idx["source"], idx["member"], strict=True)]
+    data = data[:8]
+    data[2] = b"not a jpeg"                      # at 2 s; the frames 1 s apart
+    ts = typestore("ros1")
+    t0 = 10**18
+    bag = write_bag(tmp_path / "gap.bag", "ros1", [
+        ("/cam", "sensor_msgs/msg/CompressedImage", t0 + k * 10**9,
+         compressed(ts, "ros1", d, t0 + k * 10**9)) for k, d in enumerate(data)])
+    got = _predict(model, bag, extra=["--max-gap", "1.5"])
+    online = OnlineRecognizer(load(model), max_gap=1.5)
+    want = [online.step(d, k * 1.0) for k, d in enumerate(data)]
+    assert [r["decision"] for r in got] == [r.decision for r in want]
+    assert got[2]["decision"] == "skipped"
+    for g, w in zip(got, want, strict=True):
+        if w.posterior is not None:
+            np.testing.assert_allclose(list(g["probabilities"].values()), w.posterior,
+                                       atol=2e-4)
+    # the frame after the gap starts a run (the node resets there): not the run before
+    whole = _predict(model, bag)
+    assert got[:2] == whole[:2] and got[3] != whole[3]
 
 
 def _predict_single(model, bag):  # noqa: F811

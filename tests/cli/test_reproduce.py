@@ -186,7 +186,8 @@ def test_reproduce_errors_are_one_line(tmp_path):
     (tmp_path / "train" / "a").mkdir(parents=True)
     result = runner.invoke(app, ["reproduce", "--folder", str(tmp_path), "--out",
                                  str(tmp_path / "r")])
-    assert result.exit_code == 1 and "eval/ (or test/, val/) is missing" in result.output
+    assert result.exit_code == 1
+    assert "eval/ (or test/, val/, validation/) is missing" in result.output
     assert len(result.output.strip().splitlines()) == 1
     result = runner.invoke(app, ["reproduce", "--folder", str(tmp_path), "--cold",
                                  str(tmp_path)])

@@ -225,9 +225,17 @@ def test_a_room_that_is_a_link_to_a_folder_is_read_and_a_loop_is_not_followed(tm
     (root / "corridor").symlink_to(elsewhere, target_is_directory=True)
     (root / "kitchen" / "again").symlink_to(root, target_is_directory=True)   # a loop
     (elsewhere / "up").symlink_to(tmp_path / "disk", target_is_directory=True)  # one more
-    idx = load_image_folder(root)
+    with pytest.warns(UserWarning, match=r"kitchen/again is the folder .*photos again "
+                                         r"\(a link\): not read twice"):
+        idx = load_image_folder(root)
     assert sorted(idx["label"].tolist()) == ["corridor"] * 3 + ["kitchen"]
     assert idx.skipped == []
+    # two names for one folder: its images are not read twice, nor under two rooms
+    (root / "hall").symlink_to(elsewhere, target_is_directory=True)
+    with pytest.warns(UserWarning, match=r"photos/hall is the folder .*photos/corridor "
+                                         "again"):
+        idx = load_image_folder(root)
+    assert sorted(idx["label"].tolist()) == ["corridor"] * 3 + ["kitchen"]
 
 
 def test_hidden_folders_and_files_are_no_rooms(tmp_path):

@@ -102,7 +102,8 @@ def test_a_folder_s_links_to_folders_are_followed_once(tmp_path):
     (folder / "a.jpeg").write_bytes(jpeg_bytes(40))
     (folder / "cam").symlink_to(cam, target_is_directory=True)
     (cam / "loop").symlink_to(folder, target_is_directory=True)
-    index = load_inputs([str(folder)])
+    with pytest.warns(UserWarning, match="cam/loop is the folder .* again"):
+        index = load_inputs([str(folder)])
     assert sorted(s.split("/frames/", 1)[1] for s in index["source"]) == [
         "a.jpeg", "cam/0.jpeg", "cam/1.jpeg", "cam/2.jpeg", "cam/3.jpeg"]
     assert index.skipped == []

@@ -1,6 +1,7 @@
 import json
 import os
 import random
+import shutil
 import signal
 import tarfile
 import time
@@ -387,6 +388,15 @@ def test_without_the_exchange_a_store_a_killed_writer_moved_aside_is_put_back(tm
     new.save(out)  # and the next write removes the rest
     assert litter(tmp_path / "out", "store") == []
     assert np.array_equal(open_store(out).images, new.images)
+    # killed after its swap, before removing the old store: only that is left; a store
+    # removed since by its owner is not brought back from it
+    dead = _atomic.temporary_sibling(out, "old").name.replace(f"-{os.getpid()}-",
+                                                              "-999999999-")
+    shutil.copytree(out, tmp_path / "out" / dead)
+    shutil.rmtree(out)
+    with pytest.raises(FileNotFoundError, match="No tiny-image store"):
+        open_store(out)
+    assert litter(tmp_path / "out") == [dead]
 
 
 def test_a_killed_writer_s_leftovers_are_removed_by_the_next_write(tmp_path):
@@ -411,3 +421,22 @@ def test_a_killed_writer_s_leftovers_are_removed_by_the_next_write(tmp_path):
         assert np.array_equal(open_store(out).images, store.images)
         store.save(out)
         assert litter(tmp_path / "out", "store") == []
+
+
+def test_an_idol_tree_whose_robot_folders_are_links_is_read_as_idol(tmp_path):
+    """Layout detection walked the tree without following links while the loaders
+    followed them: an IDOL tree whose robot folders were links was read as an image
+    folder whose rooms were the robots' names."""
+    from tinyplaces.preprocessing.store import resolve_data
+
+    for robot in ("minnie", "dumbo"):
+        d = tmp_path / "real" / robot / "cloudy1"
+        d.mkdir(parents=True)
+        for t, room in ((1.5, "CR"), (2.5, "KT")):
+            (d / f"t{t}_r{room}_x1_y2_a0.3.png").write_bytes(b"")
+        (tmp_path / "idol").mkdir(exist_ok=True)
+        (tmp_path / "idol" / robot).symlink_to(tmp_path / "real" / robot,
+                                               target_is_directory=True)
+    index, _, layout = resolve_data(tmp_path / "idol")
+    assert layout == "idol"
+    assert sorted(index["label"].tolist()) == ["CR", "CR", "KT", "KT"]

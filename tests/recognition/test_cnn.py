@@ -288,6 +288,23 @@ def test_recognizer_with_cnn_features(recognizer, tmp_path):
     np.testing.assert_array_equal(back.hmm_.transmat_, rec.hmm_.transmat_)
 
 
+def test_a_cnn_model_trained_on_a_gpu_loads_where_there_is_none(recognizer, torch,
+                                                                 tmp_path):
+    """load's probe ran the network, so a model trained with --device cuda was refused
+    on a robot without CUDA (as a file 'written by other code'); the CNN is not probed,
+    and predict names the device it lacks."""
+    if torch.cuda.is_available():
+        pytest.skip("this machine has CUDA: the model would run")
+    import copy
+
+    rec = copy.deepcopy(recognizer[0])
+    rec.pipeline_.named_steps["head"].set_params(device="cuda")
+    back = load(save(rec, tmp_path / "gpu.safetensors"))
+    assert back.pipeline_.named_steps["head"].device == "cuda"
+    with pytest.raises(InputError, match="cuda"):
+        back.predict_proba(recognizer[1][:2])
+
+
 def test_online_loop_with_a_cnn_model(recognizer):
     """One frame at a time, as on the robot: the same posteriors as the offline filter."""
     rec, X, _ = recognizer

@@ -28,8 +28,9 @@ def predict(
              "camera, a room of a kind never seen).")] = True,
     topic: TopicOption = None,
     max_gap: Annotated[float | None, typer.Option(
-        "--max-gap", help="ROS bags: seconds between stamps that start a new run of the "
-                          "filter (as the node's --max-gap; default: none).")] = None,
+        "--max-gap", help="With --temporal: seconds between the stamps of two frames "
+                          "(ROS bags, COLD/IDOL names) that start a new run of the filter, "
+                          "as the node's --max-gap (default: none).")] = None,
 ):
     """Print frame, probabilities, novelty score, decision and accepted for every frame.
 

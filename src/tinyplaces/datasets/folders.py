@@ -9,6 +9,7 @@ report CVAP304, 2006.
 import csv
 import math
 import os
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -57,16 +58,21 @@ def hidden(name):
 def walk(root):
     """``os.walk(root)`` in sorted (OS-independent) order, hidden files and folders
     (:func:`hidden`) left out, following links to folders (a folder of images may be a
-    link to where they lie) but not a link back to a folder it lies in (a loop)."""
-    chains = {}
+    link to where they lie). Each real folder is walked once: a second name for one
+    (a link back to a folder it lies in, two links to one folder) is left out with a
+    warning naming both, so that no frame is read twice, or under two rooms."""
+    first = {os.path.realpath(root): str(root)}
     for folder, dirs, files in os.walk(root, followlinks=True):
-        chain = chains.pop(folder, frozenset()) | {os.path.realpath(folder)}
         keep = []
         for d in sorted(d for d in dirs if not hidden(d)):
-            real = os.path.realpath(os.path.join(folder, d))
-            if real not in chain:
-                keep.append(d)
-                chains[os.path.join(folder, d)] = chain
+            path = os.path.join(folder, d)
+            real = os.path.realpath(path)
+            if real in first:
+                warnings.warn(f"{path} is the folder {first[real]} again (a link): not "
+                              "read twice.", UserWarning, stacklevel=3)
+                continue
+            first[real] = path
+            keep.append(d)
         dirs[:] = keep
         yield folder, dirs, sorted(f for f in files if not hidden(f))
 

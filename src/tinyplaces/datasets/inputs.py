@@ -34,7 +34,7 @@ from tinyplaces.datasets.folders import (
     load_manifest,
     walk,
 )
-from tinyplaces.datasets.rosbag import LABEL_TOPIC, find_bags, is_bag, load_rosbag
+from tinyplaces.datasets.rosbag import LABEL_TOPIC, find_bags, is_bag, load_rosbag, open_bag
 from tinyplaces.exceptions import InputError, InputNotFoundError
 
 __all__ = ["NOT_READ", "load_data", "load_inputs", "refuse_selections"]
@@ -195,22 +195,24 @@ def _tar_frames(p, is_image, kinds):
     return parts
 
 
-def _folder_bags(bags, topic, max_gap=None):
-    """The frames of a folder's bags; one that cannot be read (cut off, not a bag, no
-    readable camera topic) is a warning and a record, not the end of the others (as an
-    unreadable tar of a folder is)."""
+def _folder_bags(bags, topic):
+    """The frames of a folder's bags; one that cannot be opened (cut off, not a bag) is a
+    warning and a record, not the end of the others (as an unreadable tar of a folder
+    is). A mistake in what was asked of them (a topic none has) is an error."""
     parts, unread = [], []
     for b in bags:
         try:
-            parts.append(load_rosbag(b, topic=topic, labels=False, max_gap=max_gap))
+            open_bag(b)
         except InputError as exc:
             unread.append({"source": str(b), "member": "",
-                           "reason": f"{' '.join(str(exc).split())}{NOT_READ}"})
+                           "reason": f"{' '.join(str(exc).split()).rstrip('.')}{NOT_READ}"})
+            continue
+        parts.append(load_rosbag(b, topic=topic, labels=False))
     warn_skipped(unread, stacklevel=4)
     return parts + ([FrameIndex(skipped=unread)] if unread else [])
 
 
-def load_inputs(inputs, *, topic=None, max_gap=None):
+def load_inputs(inputs, *, topic=None):
     """A FrameIndex over image files, image folders, COLD sequences (folders or tars) and
     ROS bags.
 
@@ -222,8 +224,7 @@ def load_inputs(inputs, *, topic=None, max_gap=None):
     read like tars given directly; a run of image files given one by one is one sequence
     in the order given. In a COLD sequence only ``std_cam/`` frames are taken. A ROS bag
     is one sequence, its camera topic's frames (``topic``, needed when it has several) in
-    header-stamp order (split where the stamps are more than ``max_gap`` seconds apart,
-    when given: the node's ``--max-gap``); a folder holding bags and no images is read as
+    header-stamp order; a folder holding bags and no images is read as
     its bags (in one that holds both, the bags are left out with a warning: a simulated
     world's bags are copies of its images). In a folder, a ``.tar`` (or a bag) that
     cannot be read as one is skipped with a warning and recorded; hidden files and
@@ -248,7 +249,7 @@ def load_inputs(inputs, *, topic=None, max_gap=None):
             continue
         run += 1
         if is_bag(p):
-            parts.append(load_rosbag(p, topic=topic, labels=False, max_gap=max_gap))
+            parts.append(load_rosbag(p, topic=topic, labels=False))
             continue
         if p.is_dir():
             files, tars, unread = [], [], []
@@ -271,7 +272,7 @@ def load_inputs(inputs, *, topic=None, max_gap=None):
                 parts.append(FrameIndex(skipped=unread))
             bags = find_bags(p)
             if not files and not tars and bags:
-                parts += _folder_bags(bags, topic, max_gap)
+                parts += _folder_bags(bags, topic)
                 continue
             if bags:
                 warnings.warn(f"{p} holds image files and {len(bags)} ROS bags: the bags "

@@ -102,10 +102,12 @@ class _Bag:
         AnyReader, typestore = _rosbags()
         self.path = path
         self.signature = _signature(path)
+        self.reader = None
         try:
             self.reader = AnyReader([Path(path)], default_typestore=typestore)
             self.reader.open()
         except Exception as exc:  # noqa: BLE001 (rosbags raises many kinds on a bad file)
+            self.close()   # what it opened before it failed
             mend = ("rosbag reindex" if str(path).lower().endswith(".bag")
                     else "ros2 bag reindex")
             raise InputError(f"{path} is not a readable ROS bag: {type(exc).__name__}: "
@@ -125,7 +127,8 @@ class _Bag:
 
     def close(self):
         try:
-            self.reader.close()
+            if self.reader is not None:
+                self.reader.close()
         except Exception:  # noqa: BLE001, S110 (closing a reader that failed half-way)
             pass
 

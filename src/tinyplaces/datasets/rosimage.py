@@ -64,8 +64,9 @@ def image_message_problem(msg):
         return None
     enc = str(msg.encoding).strip().lower()
     if enc not in ENCODINGS:
+        names = (e.upper() if e[0].isdigit() else e for e in ENCODINGS)   # 8UC1
         return (f"Image encoding {msg.encoding!r} is not read; the encodings read are "
-                f"{', '.join(ENCODINGS)}")
+                f"{', '.join(names)}")
     return None
 
 

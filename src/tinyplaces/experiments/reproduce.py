@@ -100,9 +100,10 @@ def check_sources(cold=None, folder=None, out=None):
 
         folder = Path(folder).expanduser()
         if split_folders(folder) is None:
-            missing = "train/" if not (folder / "train").is_dir() else "eval/ (or test/, val/)"
+            missing = ("train/" if not (folder / "train").is_dir()
+                       else "eval/ (or test/, val/, validation/)")
             raise InputNotFoundError(f"{folder} must hold train/<room>/ and eval/<room>/ "
-                                     "image folders (or test/<room>/, val/<room>/ instead "
+                                     "image folders (or test/, val/ or validation/ instead "
                                      f"of eval/); its {missing} is missing.")
 
 

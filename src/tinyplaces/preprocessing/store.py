@@ -279,8 +279,10 @@ def _write_store(store, out):
 
 
 def _has_idol_names(root, limit=2000):
+    from tinyplaces.datasets.folders import walk
+
     seen = 0
-    for _, _, files in os.walk(root):
+    for _, _, files in walk(root):   # as the loaders walk it: links to folders followed
         for f in files:
             m = FRAME_NAME.match(f)
             if m and m["room"]:

@@ -296,7 +296,7 @@ class FrameWorker:
         self.latencies = []
         self.service_times = []
         self.processed = 0
-        self.skipped = 0   # of the processed: frames that could not be decoded
+        self.skipped = 0   # of the processed: frames not decoded, or too small
         self._thread = None
         self._stop = threading.Event()
         self.error = None
@@ -348,8 +348,8 @@ class FrameWorker:
     def stats(self):
         """``{"received", "processed", "skipped", "dropped", "latency_median_ms",
         "latency_p99_ms", "service_median_ms", "service_p99_ms", "service_max_ms"}`` so far
-        (``skipped``: processed frames that could not be decoded; times None before any
-        frame)."""
+        (``skipped``: processed frames that could not be decoded or were too small to
+        recognize; times None before any frame)."""
         out = {"received": self.slot.put_count, "processed": self.processed,
                "skipped": self.skipped, "dropped": self.slot.dropped}
         for name, times in (("latency", self.latencies), ("service", self.service_times)):

@@ -944,8 +944,9 @@ class PlaceRecognizer(ClassifierMixin, TransformerMixin, BaseEstimator):
         parts passed their own checks): a positive temperature (a negative one turns
         every probability round), a filter of its classes, and that it recognizes:
         three probe frames give probabilities (finite, summing to 1, one per class; an
-        SVM head: finite margins) and novelty scores that are numbers. Arrays whose
-        shapes disagree fail here, named, not at the first frame."""
+        SVM head: finite margins) and novelty scores that are numbers (not for the CNN,
+        whose network needs PyTorch and its device). Arrays whose shapes disagree fail
+        here, named, not at the first frame."""
         t = getattr(self, "temperature_", 1.0)
         if isinstance(t, bool) or not isinstance(t, Real) or not (np.isfinite(t) and t > 0):
             raise InputError(f"PlaceRecognizer.temperature_ must be a positive number; got "
@@ -957,6 +958,11 @@ class PlaceRecognizer(ClassifierMixin, TransformerMixin, BaseEstimator):
         if hmm is not None and len(getattr(hmm, "classes_", ())) != k:
             raise InputError(f"PlaceRecognizer.hmm_ filters "
                              f"{len(getattr(hmm, 'classes_', ()))} classes, not its {k}.")
+        if self.features == "cnn":
+            # its network runs on PyTorch, on the device it was trained on: a probe here
+            # would refuse the file where torch or that device is missing (predict says
+            # so, naming them) and move the network to the device at load time
+            return
         rng = np.random.default_rng(0)
         ramp = np.linspace(0, 255, 32)[None, :].repeat(24, axis=0)
         probe = np.stack([ramp, 255 - ramp, rng.integers(0, 256, (24, 32))]).astype(np.uint8)
