@@ -102,8 +102,9 @@ def test_a_folder_s_links_to_folders_are_followed_once(tmp_path):
     (folder / "a.jpeg").write_bytes(jpeg_bytes(40))
     (folder / "cam").symlink_to(cam, target_is_directory=True)
     (cam / "loop").symlink_to(folder, target_is_directory=True)
-    with pytest.warns(UserWarning, match="cam/loop is the folder .* again"):
+    with pytest.warns(UserWarning, match="cam/loop is the folder .* again") as caught:
         index = load_inputs([str(folder)])
+    assert sum("again (a link)" in str(w.message) for w in caught) == 1  # not per walk
     assert sorted(s.split("/frames/", 1)[1] for s in index["source"]) == [
         "a.jpeg", "cam/0.jpeg", "cam/1.jpeg", "cam/2.jpeg", "cam/3.jpeg"]
     assert index.skipped == []

@@ -55,12 +55,13 @@ def hidden(name):
     return name.startswith(".") or name == "__MACOSX"
 
 
-def walk(root):
+def walk(root, warn=True):
     """``os.walk(root)`` in sorted (OS-independent) order, hidden files and folders
     (:func:`hidden`) left out, following links to folders (a folder of images may be a
     link to where they lie). Each real folder is walked once: a second name for one
     (a link back to a folder it lies in, two links to one folder) is left out with a
-    warning naming both, so that no frame is read twice, or under two rooms."""
+    warning naming both (``warn=False``: silently, for a second walk of a tree whose
+    first walk warned), so that no frame is read twice, or under two rooms."""
     first = {os.path.realpath(root): str(root)}
     for folder, dirs, files in os.walk(root, followlinks=True):
         keep = []
@@ -68,8 +69,9 @@ def walk(root):
             path = os.path.join(folder, d)
             real = os.path.realpath(path)
             if real in first:
-                warnings.warn(f"{path} is the folder {first[real]} again (a link): not "
-                              "read twice.", UserWarning, stacklevel=3)
+                if warn:
+                    warnings.warn(f"{path} is the folder {first[real]} again (a link): "
+                                  "not read twice.", UserWarning, stacklevel=3)
                 continue
             first[real] = path
             keep.append(d)

@@ -110,7 +110,7 @@ def load_data(path, *, labs=None, parts=None, sequences=None, conditions=None, t
         try:
             return load_image_folder(path), "folder"
         except (ValueError, FileNotFoundError) as folder_error:
-            bags = find_bags(path)
+            bags = find_bags(path, warn=False)   # load_image_folder walked it, warned
             if bags:
                 return _labelled_bags(path, bags, topic, labels), "rosbag"
             raise InputError(f"{path} is neither a COLD tree ({cold_error}), an image "
@@ -270,7 +270,7 @@ def load_inputs(inputs, *, topic=None):
             warn_skipped(unread, stacklevel=3)
             if unread:
                 parts.append(FrameIndex(skipped=unread))
-            bags = find_bags(p)
+            bags = find_bags(p, warn=False)   # walked above, warnings said
             if not files and not tars and bags:
                 parts += _folder_bags(bags, topic)
                 continue

@@ -62,13 +62,15 @@ def is_bag(path):
     return p.suffix.lower() in BAG_SUFFIXES and p.is_file()
 
 
-def find_bags(folder):
+def find_bags(folder, warn=True):
     """The bags under ``folder``, in sorted order: ``.bag``, ``.db3`` and ``.mcap`` files,
-    and ROS 2 bag folders (whose storage files are theirs, not bags of their own)."""
+    and ROS 2 bag folders (whose storage files are theirs, not bags of their own).
+    ``warn``: of links to folders walked already (:func:`~tinyplaces.datasets.folders.
+    walk`)."""
     from tinyplaces.datasets.folders import walk
 
     out = []
-    for here, dirs, files in walk(folder):
+    for here, dirs, files in walk(folder, warn=warn):
         if "metadata.yaml" in files:
             out.append(Path(here))
             dirs[:] = []

@@ -282,7 +282,8 @@ def _has_idol_names(root, limit=2000):
     from tinyplaces.datasets.folders import walk
 
     seen = 0
-    for _, _, files in walk(root):   # as the loaders walk it: links to folders followed
+    # as the loaders walk it (links to folders followed); the loader's walk warns
+    for _, _, files in walk(root, warn=False):
         for f in files:
             m = FRAME_NAME.match(f)
             if m and m["room"]:
