@@ -259,6 +259,26 @@ def test_tar_cut_at_a_member_boundary(tmp_path):
     assert sum("no label" in r["reason"] for r in records) == 4
 
 
+def test_a_tar_cut_inside_its_first_header_is_a_record_not_the_end_of_the_others(tmp_path):
+    """A sequence tar cut inside its first header stopped load_cold for every sequence
+    (one cut later gave skipped frames); it is now a record of its own, and the error
+    only when no tar can be read."""
+    names = [f"t{i}.000000_x0.0_y0.0_a0.0.jpeg" for i in range(1, 4)]
+    good = tmp_path / "freiburg" / "seq1_cloudy1.tar"
+    cut = tmp_path / "freiburg" / "seq2_night1.tar"
+    _cold_tar(good, names)
+    _cold_tar(cut, names)
+    cut.write_bytes(cut.read_bytes()[:300])
+    with pytest.warns(FrameSkippedWarning, match=r"seq2_night1\.tar: .*not a readable "
+                                                 "uncompressed tar file.*: the sequence "
+                                                 "seq2_night1 is not read"):
+        idx = load_cold(tmp_path)
+    assert len(idx) == 3 and set(idx["sequence"]) == {"seq1_cloudy1"}
+    assert [r["source"] for r in idx.skipped] == [str(cut)]
+    with pytest.raises(ValueError, match="not a readable uncompressed tar file"):
+        load_cold(cut)                    # the only one: the error, as it was
+
+
 def test_links_in_sequences_are_recorded(tmp_path):
     names = [f"t{i}.000000_x0.0_y0.0_a0.0.jpeg" for i in range(1, 4)]
     extra = "t9.000000_x0.0_y0.0_a0.0.jpeg"

@@ -186,11 +186,15 @@ def _sequence_files(kind, path):
     return places, images, unreadable, problems
 
 
-def _load_sequence(lab, seq_name, kind, path):
+def _load_sequence(lab, seq_name, kind, path, unread=""):
     if kind == "dangling":
         return FrameIndex(skipped=[{"source": str(path), "member": "",
                                     "reason": f"{dangling_link(path)}: the sequence "
                                               f"{seq_name} is not read"}])
+    if kind == "unreadable":
+        return FrameIndex(skipped=[{"source": str(path), "member": "",
+                                    "reason": f"{unread}: the sequence {seq_name} is not "
+                                              "read"}])
     seq = parse_sequence_name(seq_name)
     places, images, unreadable, skipped = _sequence_files(kind, path)
     where = str(path)
@@ -407,8 +411,21 @@ def load_cold(root, labs=None, parts=None, sequences=None, conditions=None):
                          f"{sorted(seen) or sorted(f'{f[0]}/{f[1]}' for f in found)}.")
     chosen.sort(key=lambda c: (c[0], c[4]["path"], c[4]["condition"],
                                c[4]["condition_index"]))
-    idx = concat_indexes(_load_sequence(lab, name, kind, path)
-                         for lab, name, kind, path, _ in chosen)
+    # a tar that cannot be read at all (cut inside its first header, not a tar): its
+    # sequence is a record, not the end of the others; all of them: the error itself
+    unread, first_error = {}, None
+    for _, _, kind, path, _ in chosen:
+        if kind == "tar":
+            try:
+                scan_tar(path)
+            except InputError as exc:
+                unread[path] = " ".join(str(exc).split()).rstrip(".")
+                first_error = first_error or exc
+    if unread and len(unread) == len(chosen):
+        raise first_error
+    idx = concat_indexes(
+        _load_sequence(lab, name, "unreadable" if path in unread else kind, path,
+                       unread.get(path, "")) for lab, name, kind, path, _ in chosen)
     if part_set is not None and len(idx):  # a label's -A/-B suffix has the last word
         idx = idx[np.isin(idx["part"], list(part_set))]
     warn_skipped(idx.skipped)
