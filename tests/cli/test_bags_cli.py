@@ -136,7 +136,8 @@ def test_predict_on_folders_of_bags_and_several_camera_topics(model, bags, tmp_p
     assert len(_predict(model, two, extra=["--topic", "/rear"])) == 4
 
 
-def test_predict_max_gap_starts_a_new_run_of_the_filter_as_the_node_does(model, bags):  # noqa: F811
+def test_predict_max_gap_starts_a_new_run_of_the_filter_as_the_node_does(model, bags,  # noqa: F811
+                                                                          tiny_world):  # noqa: F811
     """--max-gap: the node's runs, offline. Longer than the whole run: the same as
     without; shorter than the frames' spacing: every frame a run of its own, the filter's
     first step on that frame's probabilities."""
@@ -153,6 +154,10 @@ def test_predict_max_gap_starts_a_new_run_of_the_filter_as_the_node_does(model, 
         want = hmm.reset().update(np.array(list(row["probabilities"].values())))
         np.testing.assert_allclose(list(got["probabilities"].values()), want, atol=1e-6)
     assert alone[0] == whole[0] and alone != whole
+    # the same run as COLD files: their stamps are in their names
+    files = _predict(model, tiny_world / "saarbruecken" / "seq1_cloudy1",
+                     extra=["--max-gap", "1e-6"])
+    assert [r["probabilities"] for r in files] == [r["probabilities"] for r in alone]
     for bad in ("0", "-5", "nan"):
         res = runner.invoke(app, ["predict", str(model), str(bag), "--temporal",
                                   "--max-gap", bad])

@@ -303,6 +303,12 @@ def test_a_cnn_model_trained_on_a_gpu_loads_where_there_is_none(recognizer, torc
     assert back.pipeline_.named_steps["head"].device == "cuda"
     with pytest.raises(InputError, match="cuda"):
         back.predict_proba(recognizer[1][:2])
+    # its novelty model (NumPy's) is still probed: a bank of the wrong width is refused
+    from tinyplaces.recognition.novelty import CodeNeighbours
+
+    rec.novelty_neighbours_ = CodeNeighbours().fit(np.random.default_rng(0).random((20, 3)))
+    with pytest.raises(ValueError, match="cannot recognize a frame"):
+        load(save(rec, tmp_path / "bank.safetensors"))
 
 
 def test_online_loop_with_a_cnn_model(recognizer):

@@ -944,8 +944,8 @@ class PlaceRecognizer(ClassifierMixin, TransformerMixin, BaseEstimator):
         parts passed their own checks): a positive temperature (a negative one turns
         every probability round), a filter of its classes, and that it recognizes:
         three probe frames give probabilities (finite, summing to 1, one per class; an
-        SVM head: finite margins) and novelty scores that are numbers (not for the CNN,
-        whose network needs PyTorch and its device). Arrays whose shapes disagree fail
+        SVM head: finite margins; not the CNN's, whose network needs PyTorch and its
+        device) and novelty scores that are numbers. Arrays whose shapes disagree fail
         here, named, not at the first frame."""
         t = getattr(self, "temperature_", 1.0)
         if isinstance(t, bool) or not isinstance(t, Real) or not (np.isfinite(t) and t > 0):
@@ -958,19 +958,19 @@ class PlaceRecognizer(ClassifierMixin, TransformerMixin, BaseEstimator):
         if hmm is not None and len(getattr(hmm, "classes_", ())) != k:
             raise InputError(f"PlaceRecognizer.hmm_ filters "
                              f"{len(getattr(hmm, 'classes_', ()))} classes, not its {k}.")
-        if self.features == "cnn":
-            # its network runs on PyTorch, on the device it was trained on: a probe here
-            # would refuse the file where torch or that device is missing (predict says
-            # so, naming them) and move the network to the device at load time
-            return
+        # the CNN's network runs on PyTorch, on the device it was trained on: probing
+        # its probabilities would refuse the file where torch or that device is missing
+        # (predict says so, naming them); its novelty model is NumPy's, probed as any
+        cnn = self.features == "cnn"
         rng = np.random.default_rng(0)
         ramp = np.linspace(0, 255, 32)[None, :].repeat(24, axis=0)
         probe = np.stack([ramp, 255 - ramp, rng.integers(0, 256, (24, 32))]).astype(np.uint8)
         svm = getattr(self, "head", "softmax") != "softmax"   # margins, no probabilities
         try:
             with np.errstate(all="ignore"):   # what is not finite is named below
-                P = np.asarray(self.decision_function(probe) if svm
-                               else self.predict_proba(probe))
+                P = (np.full((3, k), 1 / k) if cnn else
+                     np.asarray(self.decision_function(probe) if svm
+                                else self.predict_proba(probe)))
                 scores = (np.asarray(self.novelty_score(probe))
                           if getattr(self, "novelty_", None) is not None else np.zeros(3))
         except Exception as exc:  # noqa: BLE001 (whatever the arrays' disagreement raises)
