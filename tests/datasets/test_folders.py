@@ -236,6 +236,12 @@ def test_a_room_that_is_a_link_to_a_folder_is_read_and_a_loop_is_not_followed(tm
                                          "again"):
         idx = load_image_folder(root)
     assert sorted(idx["label"].tolist()) == ["corridor"] * 3 + ["kitchen"]
+    # a link to a room of the tree, sorting before it: the room keeps its own name
+    (root / "cuisine").symlink_to(root / "kitchen", target_is_directory=True)
+    with pytest.warns(UserWarning, match=r"photos/cuisine is a link to .*photos/kitchen, a "
+                                         "folder of the tree read under its own name"):
+        idx = load_image_folder(root)
+    assert sorted(idx["label"].tolist()) == ["corridor"] * 3 + ["kitchen"]
 
 
 def test_hidden_folders_and_files_are_no_rooms(tmp_path):

@@ -104,7 +104,7 @@ def test_a_folder_s_links_to_folders_are_followed_once(tmp_path):
     (cam / "loop").symlink_to(folder, target_is_directory=True)
     with pytest.warns(UserWarning, match="cam/loop is the folder .* again") as caught:
         index = load_inputs([str(folder)])
-    assert sum("again (a link)" in str(w.message) for w in caught) == 1  # not per walk
+    assert sum("not read twice" in str(w.message) for w in caught) == 1  # not per walk
     assert sorted(s.split("/frames/", 1)[1] for s in index["source"]) == [
         "a.jpeg", "cam/0.jpeg", "cam/1.jpeg", "cam/2.jpeg", "cam/3.jpeg"]
     assert index.skipped == []

@@ -58,20 +58,29 @@ def hidden(name):
 def walk(root, warn=True):
     """``os.walk(root)`` in sorted (OS-independent) order, hidden files and folders
     (:func:`hidden`) left out, following links to folders (a folder of images may be a
-    link to where they lie). Each real folder is walked once: a second name for one
-    (a link back to a folder it lies in, two links to one folder) is left out with a
-    warning naming both (``warn=False``: silently, for a second walk of a tree whose
-    first walk warned), so that no frame is read twice, or under two rooms."""
+    link to where they lie). Each real folder is walked once, under its own name where
+    it has one in the tree: a link to a folder of the tree (a loop, a second name for a
+    room), or a second link to one outside it, is left out with a warning naming both
+    (``warn=False``: silently, for a second walk of a tree whose first walk warned), so
+    that no frame is read twice, or under another room's name."""
+    own = set()   # the folders of the tree that are no links: they keep their names
+    for folder, dirs, _ in os.walk(root):
+        dirs[:] = [d for d in dirs if not hidden(d)]
+        own.add(os.path.realpath(folder))
     first = {os.path.realpath(root): str(root)}
     for folder, dirs, files in os.walk(root, followlinks=True):
         keep = []
         for d in sorted(d for d in dirs if not hidden(d)):
             path = os.path.join(folder, d)
             real = os.path.realpath(path)
-            if real in first:
+            link = os.path.islink(path)
+            if real in first or (link and real in own):
                 if warn:
-                    warnings.warn(f"{path} is the folder {first[real]} again (a link): "
-                                  "not read twice.", UserWarning, stacklevel=3)
+                    what = (f"the folder {first[real]} again (a link)" if real in first
+                            else f"a link to {real}, a folder of the tree read under its "
+                                 "own name")
+                    warnings.warn(f"{path} is {what}: not read twice.", UserWarning,
+                                  stacklevel=3)
                 continue
             first[real] = path
             keep.append(d)
