@@ -277,6 +277,26 @@ def test_a_tar_cut_inside_its_first_header_is_a_record_not_the_end_of_the_others
     assert [r["source"] for r in idx.skipped] == [str(cut)]
     with pytest.raises(ValueError, match="not a readable uncompressed tar file"):
         load_cold(cut)                    # the only one: the error, as it was
+    # beside a dangling link, nothing readable: the tar's own error, not "no frame"
+    good.unlink()
+    (tmp_path / "freiburg" / "seq3_sunny1").symlink_to(tmp_path / "unmounted")
+    with pytest.raises(ValueError, match="not a readable uncompressed tar file") as caught:
+        load_cold(tmp_path)
+    assert "hold no labelled frame" not in str(caught.value)
+
+
+def test_a_readable_copy_of_a_sequence_wins_over_an_unreadable_tar_of_it(tmp_path):
+    # the cut tar came first in the walk: the good folder was dropped as its duplicate
+    names = [f"t{i}.000000_x0.0_y0.0_a0.0.jpeg" for i in range(1, 4)]
+    cut = tmp_path / "cold-freiburg" / "seq1_cloudy1.tar"
+    _cold_tar(cut, names)
+    cut.write_bytes(cut.read_bytes()[:300])
+    write_sequence(tmp_path / "freiburg", "seq1_cloudy1",
+                   "".join(f"{n} CR-A\n" for n in names), names)
+    with pytest.warns(FrameSkippedWarning, match=r"seq1_cloudy1\.tar: duplicate of .*"
+                                                 r"freiburg/seq1_cloudy1 "):
+        idx = load_cold(tmp_path)
+    assert len(idx) == 3 and all("freiburg/seq1_cloudy1/" in s for s in idx["source"])
 
 
 def test_links_in_sequences_are_recorded(tmp_path):

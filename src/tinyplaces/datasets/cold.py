@@ -382,10 +382,9 @@ def load_cold(root, labs=None, parts=None, sequences=None, conditions=None):
     seq_set = _normalise_filter(sequences, "sequence", _sequence_filter)
     cond_set = _normalise_filter(conditions, "condition", _condition_filter)
 
-    chosen, seen = [], {}
+    chosen, seen, candidates = [], {}, []
     for lab, name, kind, path in found:
         info = parse_sequence_name(name)
-        sid = f"{lab}/{name}"
         if lab_set is not None and lab not in lab_set:
             continue
         if part_set is not None and _part_of_path(info["path"]) not in part_set:
@@ -398,8 +397,21 @@ def load_cold(root, labs=None, parts=None, sequences=None, conditions=None):
         if kind == "dangling":  # recorded, and no stand-in for the real sequence
             chosen.append((lab, name, kind, path, info))
             continue
+        candidates.append((lab, name, kind, path, info))
+    # a tar that cannot be read at all (cut inside its first header, not a tar): its
+    # sequence is a record, not the end of the others
+    unread, errors = {}, {}
+    for _, _, kind, path, _ in candidates:
+        if kind == "tar":
+            try:
+                scan_tar(path)
+            except InputError as exc:
+                unread[path] = " ".join(str(exc).split()).rstrip(".")
+                errors[path] = exc
+    # the same sequence twice (a folder and its tar): keep the first readable one, say so
+    for lab, name, kind, path, info in sorted(candidates, key=lambda c: c[3] in unread):
+        sid = f"{lab}/{name}"
         if sid in seen:
-            # the same sequence twice (a folder and its tar): keep the first, say so
             warn_skipped([{"source": str(path), "member": "",
                            "reason": f"duplicate of {seen[sid]} ({sid}); not read"}])
             continue
@@ -411,18 +423,9 @@ def load_cold(root, labs=None, parts=None, sequences=None, conditions=None):
                          f"{sorted(seen) or sorted(f'{f[0]}/{f[1]}' for f in found)}.")
     chosen.sort(key=lambda c: (c[0], c[4]["path"], c[4]["condition"],
                                c[4]["condition_index"]))
-    # a tar that cannot be read at all (cut inside its first header, not a tar): its
-    # sequence is a record, not the end of the others; all of them: the error itself
-    unread, first_error = {}, None
-    for _, _, kind, path, _ in chosen:
-        if kind == "tar":
-            try:
-                scan_tar(path)
-            except InputError as exc:
-                unread[path] = " ".join(str(exc).split()).rstrip(".")
-                first_error = first_error or exc
-    if unread and len(unread) == len(chosen):
-        raise first_error
+    cut = [c[3] for c in chosen if c[3] in unread]
+    if cut and all(c[2] == "dangling" or c[3] in unread for c in chosen):
+        raise errors[cut[0]]          # nothing readable: the tar's own error
     idx = concat_indexes(
         _load_sequence(lab, name, "unreadable" if path in unread else kind, path,
                        unread.get(path, "")) for lab, name, kind, path, _ in chosen)
