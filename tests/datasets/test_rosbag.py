@@ -281,6 +281,23 @@ def test_a_folder_s_unreadable_bag_is_a_record_and_the_others_are_read(tmp_path)
         idx = load_inputs([str(tmp_path / "bags")])
     assert len(idx) == 3 and [r["source"] for r in idx.skipped] == [
         str(tmp_path / "bags" / "b.bag")]
+    # a bag of labels alone (no camera topic) beside it: a record too, not an error
+    (tmp_path / "bags" / "b.bag").unlink()
+    write_bag(tmp_path / "bags" / "c.bag", "ros1", [("/place", STR_T, T0, string(ts, "CR"))])
+    with pytest.warns(FrameSkippedWarning, match=r"c\.bag has no camera topic \(its topics "
+                                                 r"are \['/place'\]\): not read"):
+        idx = load_inputs([str(tmp_path / "bags")])
+    assert len(idx) == 3 and len(idx.skipped) == 1
+    # a topic one bag lacks: that bag a record; a topic none has: the error (a typo)
+    write_bag(tmp_path / "bags" / "d.bag", "ros1",
+              [("/front", CAM_T, T0, compressed(ts, "ros1", _jpeg(60), T0))])
+    with pytest.warns(FrameSkippedWarning) as caught:
+        idx = load_inputs([str(tmp_path / "bags")], topic="/front")
+    assert len(idx) == 1
+    text = " ".join(str(w.message) for w in caught)
+    assert "a.bag has no camera topic '/front'" in text and "c.bag has no camera" in text
+    with pytest.raises(InputError, match="it has no topic '/typo'"):
+        load_inputs([str(tmp_path / "bags")], topic="/typo")
 
 
 @pytest.mark.parametrize("compression", ["bz2", "lz4"])

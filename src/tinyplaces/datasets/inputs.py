@@ -196,18 +196,35 @@ def _tar_frames(p, is_image, kinds):
 
 
 def _folder_bags(bags, topic):
-    """The frames of a folder's bags; one that cannot be opened (cut off, not a bag) is a
-    warning and a record, not the end of the others (as an unreadable tar of a folder
-    is). A mistake in what was asked of them (a topic none has) is an error."""
-    parts, unread = [], []
+    """The frames of a folder's bags. One that cannot be opened (cut off, not a bag) or
+    has no camera topic (a bag of labels, of poses) is a warning and a record, not the
+    end of the others (as an unreadable tar of a folder is); one without the ``topic``
+    asked for is a record where another bag has it, else that is an error (a typo)."""
+    from tinyplaces.datasets.rosbag import IMAGE_TYPES
+
+    parts, unread, lacking = [], [], []
+
+    def record(b, why):
+        unread.append({"source": str(b), "member": "",
+                       "reason": f"{' '.join(why.split()).rstrip('.')}{NOT_READ}"})
+
     for b in bags:
         try:
-            open_bag(b)
+            bag = open_bag(b)
         except InputError as exc:
-            unread.append({"source": str(b), "member": "",
-                           "reason": f"{' '.join(str(exc).split()).rstrip('.')}{NOT_READ}"})
+            record(b, str(exc))
             continue
-        parts.append(load_rosbag(b, topic=topic, labels=False))
+        cameras = [t for t, kind in bag.topics.items() if kind in IMAGE_TYPES]
+        if not cameras:
+            record(b, f"{b} has no camera topic (its topics are {sorted(bag.topics)})")
+        elif topic is not None and topic not in cameras:
+            lacking.append(b)
+        else:
+            parts.append(load_rosbag(b, topic=topic, labels=False))
+    if lacking and not parts:
+        load_rosbag(lacking[0], topic=topic, labels=False)   # raises: no such topic
+    for b in lacking:
+        record(b, f"{b} has no camera topic {topic!r}")
     warn_skipped(unread, stacklevel=4)
     return parts + ([FrameIndex(skipped=unread)] if unread else [])
 
