@@ -114,7 +114,13 @@ def restore_aside(path):
     if os.path.lexists(path):
         return False
     interrupted = {_pid_of(t, path, "tmp") for t in _dead_siblings(path, ("tmp",))}
-    for old in _dead_siblings(path, ("old",)):
+    def age(p):
+        try:
+            return -p.stat().st_mtime_ns   # the newest first (where one pid left several)
+        except OSError:
+            return 0
+
+    for old in sorted(_dead_siblings(path, ("old",)), key=age):
         if _pid_of(old, path, "old") not in interrupted:
             continue
         try:

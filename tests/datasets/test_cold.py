@@ -277,6 +277,10 @@ def test_a_tar_cut_inside_its_first_header_is_a_record_not_the_end_of_the_others
     assert [r["source"] for r in idx.skipped] == [str(cut)]
     with pytest.raises(ValueError, match="not a readable uncompressed tar file"):
         load_cold(cut)                    # the only one: the error, as it was
+    from tinyplaces.datasets.inputs import load_data
+
+    with pytest.raises(ValueError, match="not a readable uncompressed tar file"):
+        load_data(cut)                    # as train DATA: not "is not a data set"
     # beside a dangling link, nothing readable: the tar's own error, not "no frame"
     good.unlink()
     (tmp_path / "freiburg" / "seq3_sunny1").symlink_to(tmp_path / "unmounted")

@@ -19,7 +19,7 @@ import warnings
 from pathlib import Path
 
 from tinyplaces.datasets._index import FrameIndex, concat_indexes
-from tinyplaces.datasets._names import parse_frame_name
+from tinyplaces.datasets._names import parse_frame_name, parse_sequence_name
 from tinyplaces.datasets._sources import (
     dangling_link,
     read_frame_bytes,
@@ -93,7 +93,9 @@ def load_data(path, *, labs=None, parts=None, sequences=None, conditions=None, t
         refuse_selections(path, "a ROS bag", "give the bags of the runs you want",
                           labs, parts, sequences, conditions)
         return _labelled_bags(path, [path], topic, labels), "rosbag"
-    if path.is_file() and not tarfile.is_tarfile(path):
+    # (a sequence's .tar that is no readable tar: load_cold names what is wrong with it)
+    sequence_tar = path.suffix.lower() == ".tar" and parse_sequence_name(path.stem)
+    if path.is_file() and not sequence_tar and not tarfile.is_tarfile(path):
         raise InputError(f"{path} is not a data set: expected a COLD tree or tar, an image "
                          "folder with one sub-folder per room, a CSV manifest or a ROS "
                          "bag.")
