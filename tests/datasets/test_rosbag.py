@@ -298,6 +298,16 @@ def test_a_folder_s_unreadable_bag_is_a_record_and_the_others_are_read(tmp_path)
     assert "a.bag has no camera topic '/front'" in text and "c.bag has no camera" in text
     with pytest.raises(InputError, match="it has no topic '/typo'"):
         load_inputs([str(tmp_path / "bags")], topic="/typo")
+    # a bag whose camera is a depth camera (an encoding not read): a record too
+    (tmp_path / "bags" / "d.bag").unlink()
+    write_bag(tmp_path / "bags" / "e.bag", "ros1",
+              [("/depth", RAW_T, T0, image(ts, "ros1", np.zeros((4, 8), np.uint16), "16UC1",
+                                           T0))])
+    with pytest.warns(FrameSkippedWarning) as caught:
+        idx = load_inputs([str(tmp_path / "bags")])
+    assert len(idx) == 3
+    assert "e.bag topic /depth: Image encoding '16UC1' is not read" in " ".join(
+        str(w.message) for w in caught)
 
 
 @pytest.mark.parametrize("compression", ["bz2", "lz4"])

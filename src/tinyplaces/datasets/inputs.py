@@ -221,8 +221,13 @@ def _folder_bags(bags, topic):
             record(b, f"{b} has no camera topic (its topics are {sorted(bag.topics)})")
         elif topic is not None and topic not in cameras:
             lacking.append(b)
-        else:
+        elif topic is None and len(cameras) > 1:   # raises: the user chooses the camera
             parts.append(load_rosbag(b, topic=topic, labels=False))
+        else:
+            try:
+                parts.append(load_rosbag(b, topic=topic, labels=False))
+            except InputError as exc:   # the bag's own (a topic of depth images only)
+                record(b, str(exc))
     if lacking and not parts:
         load_rosbag(lacking[0], topic=topic, labels=False)   # raises: no such topic
     for b in lacking:
