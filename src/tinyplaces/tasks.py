@@ -221,20 +221,6 @@ def _plot_runs(index, y, rec, P, H, threshold, folder, model, max_runs):
     return [f for fig in figures for f in (fig["path"], fig["timeline"]) if f], notes
 
 
-def _frame_stamps(index):
-    """Each frame's time (s): the index's (a bag's header stamp), else the COLD/IDOL
-    timestamp in its file or member name, else NaN."""
-    from tinyplaces.datasets._names import parse_frame_name
-
-    stamps = np.asarray(index["timestamp"], dtype=float).copy()
-    for i in np.flatnonzero(np.isnan(stamps)):
-        name = index["member"][i] or index["source"][i]
-        parsed = parse_frame_name(str(name).rsplit("/", 1)[-1])
-        if parsed is not None:
-            stamps[i] = parsed["timestamp"]
-    return stamps
-
-
 def split_at_gaps(runs, stamps, max_gap):
     """Run labels of frames in order: a new run where ``runs`` changes, and where a
     frame's stamp is more than ``max_gap`` seconds after the one before it or before it
@@ -314,7 +300,8 @@ def predict_frames(model_path, inputs, *, threshold=None, temporal=False, novelt
         if temporal and n_good:
             runs = np.asarray(index["sequence_id"])[good]
             if max_gap is not None:
-                runs = split_at_gaps(runs, _frame_stamps(index)[good], max_gap)
+                runs = split_at_gaps(runs, np.asarray(index["timestamp"], float)[good],
+                                     max_gap)
             P = rec.hmm_.predict_proba(P, run_lengths(runs), novel=novel)
         decisions = decide(P, rec.classes_, threshold=threshold,
                            unknown_label=rec.unknown_label) if n_good else []

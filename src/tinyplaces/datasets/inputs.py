@@ -12,6 +12,7 @@ A tiny-image store made by ``tinyplaces tinyfy`` is DATA too; it is opened by
 everything else.
 """
 
+import math
 import os
 import re
 import tarfile
@@ -129,6 +130,16 @@ def _time_key(name):
                           for t in re.split(r"(\d+)", name)))
 
 
+def _name_stamps(names):
+    """The COLD/IDOL timestamp (s) in each frame name (a path or a tar member), NaN where
+    the name holds none: the frames' ``timestamp`` (a bag's are its header stamps)."""
+    out = []
+    for name in names:
+        parsed = parse_frame_name(os.path.basename(name))
+        out.append(parsed["timestamp"] if parsed is not None else math.nan)
+    return out
+
+
 def _sequences_of(names):
     """Group frame names (file paths or tar members) by their folder, each group in time
     order: a COLD ``std_cam/`` folder is one run. Where a folder has a ``std_cam/``
@@ -190,7 +201,8 @@ def _tar_frames(p, is_image, kinds):
                          + (f": it ends early ({tar.ends_early})." if tar.ends_early
                             else "."))
     parts = [FrameIndex({"source": [str(p)] * len(group), "member": group,
-                         "sequence_id": [f"{p}::{folder}"] * len(group)})
+                         "sequence_id": [f"{p}::{folder}"] * len(group),
+                         "timestamp": _name_stamps(group)})
              for folder, group in _sequences_of(members)]
     if skipped:
         parts[-1] = FrameIndex(parts[-1].to_dict(), skipped=skipped)
@@ -269,7 +281,8 @@ def load_inputs(inputs, *, topic=None):
                                         "exist."))
         if p.is_file() and is_image(p.name):
             parts.append(FrameIndex({"source": [str(p)],
-                                     "sequence_id": [f"<image files {run}>"]}))
+                                     "sequence_id": [f"<image files {run}>"],
+                                     "timestamp": _name_stamps([p.name])}))
             continue
         run += 1
         if is_bag(p):
@@ -309,7 +322,8 @@ def load_inputs(inputs, *, topic=None):
                                  "no ROS bags.")
             for folder, group in _sequences_of(files):
                 parts.append(FrameIndex({"source": group,
-                                         "sequence_id": [folder] * len(group)}))
+                                         "sequence_id": [folder] * len(group),
+                                         "timestamp": _name_stamps(group)}))
             for t in sorted(tars):
                 parts += _tar_frames(t, is_image, kinds)
             continue
