@@ -63,10 +63,8 @@ def walk(root, warn=True):
     room), or a second link to one outside it, is left out with a warning naming both
     (``warn=False``: silently, for a second walk of a tree whose first walk warned), so
     that no frame is read twice, or under another room's name."""
-    own = set()   # the folders of the tree that are no links: they keep their names
-    for folder, dirs, _ in os.walk(root):
-        dirs[:] = [d for d in dirs if not hidden(d)]
-        own.add(os.path.realpath(folder))
+    own = None    # the folders of the tree that are no links (they keep their names):
+                  # listed at the first link to a folder, most trees have none
     first = {os.path.realpath(root): str(root)}
     for folder, dirs, files in os.walk(root, followlinks=True):
         keep = []
@@ -74,6 +72,11 @@ def walk(root, warn=True):
             path = os.path.join(folder, d)
             real = os.path.realpath(path)
             link = os.path.islink(path)
+            if link and own is None:
+                own = set()
+                for here, subs, _ in os.walk(root):
+                    subs[:] = [x for x in subs if not hidden(x)]
+                    own.add(os.path.realpath(here))
             if real in first or (link and real in own):
                 if warn:
                     what = (f"the folder {first[real]} again (a link)" if real in first
