@@ -1,5 +1,7 @@
-"""ONNX export: ONNX Runtime gives predict_proba's probabilities within 1e-5."""
+"""ONNX export: ONNX Runtime gives predict_proba's probabilities within 1e-5, and
+novelty_score's statistics, scores and novel frames."""
 
+import copy
 import json
 from pathlib import Path
 
@@ -69,6 +71,156 @@ def test_onnx_runtime_matches_predict_proba(kw, tol):
     assert float(meta["threshold"]) == rec.threshold
 
 
+def _novelty_run(model, X):
+    """ONNX Runtime's probabilities, novelty statistics (an inner tensor, read as an extra
+    output), scores and novel flags of ``X``."""
+    from onnx import TensorProto, helper
+
+    m = type(model)()
+    m.CopyFrom(model)
+    m.graph.output.append(helper.make_tensor_value_info("novelty_statistics",
+                                                        TensorProto.DOUBLE, ["n", None]))
+    sess = ort.InferenceSession(m.SerializeToString(), providers=["CPUExecutionProvider"])
+    return sess.run(["probabilities", "novelty_statistics", "novelty", "novel"], {"tiny": X})
+
+
+def _probe_frames(X):
+    """Normal frames and every camera fault of the suite, (n, 768) float32."""
+    from tinyplaces.experiments.faults import camera_faults
+
+    faults = camera_faults(X.reshape(-1, 24, 32), max_frames=12)
+    return np.concatenate([X] + [F.reshape(-1, 768) for F in faults.values()]).astype(
+        np.float32)
+
+
+def _statistics_scale(rec, S):
+    """Per statistic, the scale a difference is measured in: the detector's (its
+    distance from the median to the reference quantile, on the side(s) it counts)."""
+    det = rec.novelty_
+    scale = np.minimum(det.scale_high_, det.scale_low_)
+    return np.where(np.isfinite(scale), scale, np.abs(S).max(axis=0) + 1)
+
+
+def _assert_novelty_matches(rec, model, X, tol=1e-4):
+    """The graph's statistics, scores and decisions are tinyplaces': each statistic
+    within ``tol`` of the detector's scale of it (or of its size), each score within
+    ``tol``, and the same
+    novel frames but for scores within ``tol`` of the cut."""
+    from tinyplaces.recognition.novelty import STATISTICS
+
+    P, S, score, novel = _novelty_run(model, X)
+    S_ref = rec._novelty_statistics(rec.tiny_images(X))     # (n, 11)
+    assert S.shape == (len(X), len(rec.novelty_.center_))   # those the detector reads
+    S_ref = S_ref[:, :S.shape[1]]
+    # the neighbour distance sqrt(2 - 2 u.b) of a training frame's own code is the root
+    # of one float32 ulp of the similarity (5e-4), whoever computes it: compare squares
+    k = list(STATISTICS).index("neighbour")
+    S, S_ref = S.copy(), S_ref.copy()
+    S[:, k], S_ref[:, k] = S[:, k] ** 2, S_ref[:, k] ** 2
+    # relative to its scale, or to its size where it is larger (a white frame's free
+    # energy is 1e3 x its scale, and float32 sums of 768 terms are good to ~1e-6 of it)
+    err = np.abs(S - S_ref) / np.maximum(_statistics_scale(rec, S_ref), np.abs(S_ref))
+    assert err.max() <= tol, dict(zip(STATISTICS, err.max(axis=0).round(8).tolist(), strict=False))
+    ref = rec.novelty_score(X)
+    np.testing.assert_allclose(score, ref, atol=tol, rtol=tol)
+    tau = rec.novelty_threshold_
+    clear = np.abs(ref - tau) > tol
+    np.testing.assert_array_equal(novel[clear], rec.is_novel(X)[clear])
+    assert novel.any() and not novel.all()                 # both decisions are exercised
+    np.testing.assert_allclose(P, rec.predict_proba(X), atol=TOL_ILL_CONDITIONED, rtol=0)
+    meta = {p.key: p.value for p in model.metadata_props}
+    assert float(meta["novelty_threshold"]) == tau
+    assert meta["novelty_label"] == rec.novelty_label
+
+
+@pytest.mark.parametrize("kw", [
+    # the novelty model shares the classifier's whitening and first layer (one product)
+    {"hidden_layer_sizes": (32, 16), "whitening_params": UNIT},
+    {"hidden_layer_sizes": (24,), "whitening_params": UNIT,          # 1/sigma, one layer
+     "dbn_params": {"layer_params": [{"learn_sigma": True}]}},
+    {"features": "pixels"},                     # a DBN of the novelty model's own
+    {"hidden_layer_sizes": (32, 16)},           # the paper's whitening
+])
+def test_onnx_novelty_matches_novelty_score(kw):
+    X, y = _rooms_tiny()
+    rec = PlaceRecognizer(n_iter=3, random_state=0, **kw).fit(X, y)
+    _assert_novelty_matches(rec, to_onnx(rec), _probe_frames(X))
+
+
+def test_onnx_novelty_of_a_fine_tuned_recognizer():
+    """Fine-tuned, the classifier's DBN is not the novelty model's (``novelty_dbn_``):
+    the graph codes the frames with both."""
+    X, y = _rooms_tiny(n_per_room=400)
+    rec = PlaceRecognizer(hidden_layer_sizes=(32, 16), n_iter=3, random_state=0,
+                          whitening_params=UNIT, fine_tune=True,
+                          fine_tune_params={"max_epochs": 2}).fit(X, y)
+    assert rec.fine_tuned_ and not rec._novelty_shares_dbn()
+    # briefly trained, this generative DBN's top codes spread by only 7e-4 to 1e-3 per
+    # unit, which the code bank's standardisation divides by: one float32 ulp of the
+    # codes moves the squared neighbour distance by 3.6e-4 of its scale (measured), and
+    # the graph's float32 products differ from NumPy's by about that
+    _assert_novelty_matches(rec, to_onnx(rec), _probe_frames(X[::10]), tol=1e-3)
+
+
+def _first_statistics(det, k):
+    """``det`` as saved before the statistics after the ``k``-th existed."""
+    for attr in ("center_", "scale_high_", "scale_low_"):
+        setattr(det, attr, getattr(det, attr)[:k])
+    return det
+
+
+def test_onnx_novelty_of_older_and_partial_models():
+    """Detectors and networks of earlier versions score as they did: the max rule
+    (``below_cut="max"``), the orientation network's linear read-out and its one strip
+    of the whole frame, fewer statistics (the first ten), a subset of the statistics,
+    and no orientation network or code bank (their columns 0)."""
+    from tinyplaces.recognition.novelty import NoveltyDetector, OrientationMLP
+
+    X, y = _rooms_tiny()
+    F = _probe_frames(X)
+    base = PlaceRecognizer(hidden_layer_sizes=(32, 16), n_iter=3, random_state=0,
+                           whitening_params=UNIT).fit(X, y)
+    # the detectors fitted on frames the models did not learn from (the code bank holds
+    # the training frames' own codes: on them the neighbour distance is 0)
+    held = np.clip(X + 0.1 * np.random.default_rng(1).standard_normal(X.shape), 0, 1)
+    held = held.astype(np.float32)
+    S = base._novelty_statistics(held)
+    variants = {
+        "max": {"novelty_": NoveltyDetector(below_cut="max").fit(S)},
+        "all": {"novelty_": NoveltyDetector(below_cut="all").fit(S)},
+        "ten statistics": {"novelty_": _first_statistics(NoveltyDetector().fit(S), 10)},
+        "a subset": {"novelty_": NoveltyDetector(
+            statistics=["free_energy", "mean", "darkest"]).fit(S)},
+        "one strip": {"novelty_orientation_": OrientationMLP(
+            strip_width=32, max_iter=20, random_state=0).fit(X)},
+        "linear read-out": {"novelty_orientation_":
+                            np.random.default_rng(0).standard_normal(32)},
+        "no orientation, no bank": {"novelty_orientation_": None,
+                                    "novelty_neighbours_": None},
+    }
+    for name, attrs in variants.items():
+        rec = copy.deepcopy(base)
+        for attr, value in attrs.items():
+            setattr(rec, attr, value)
+        if "novelty_" not in attrs:                 # a detector of these statistics
+            rec.novelty_ = NoveltyDetector().fit(rec._novelty_statistics(held))
+        try:
+            _assert_novelty_matches(rec, to_onnx(rec), F)
+        except AssertionError as exc:
+            raise AssertionError(f"{name}: {exc}") from exc
+
+
+def test_onnx_without_novelty():
+    X, y = _rooms_tiny()
+    rec = PlaceRecognizer(hidden_layer_sizes=(16,), n_iter=2, random_state=0,
+                          whitening_params=UNIT).fit(X, y)
+    model = to_onnx(rec, novelty=False)
+    assert [o.name for o in model.graph.output] == ["probabilities"]
+    assert "novelty_threshold" not in {p.key for p in model.metadata_props}
+    rec.novelty_ = None
+    assert [o.name for o in to_onnx(rec).graph.output] == ["probabilities"]
+
+
 def test_two_rooms_give_two_columns():
     X, y = _rooms_tiny()
     keep = y != "R2"
@@ -93,7 +245,10 @@ def test_onnx_on_real_photographs():
     rec = PlaceRecognizer(n_iter=20, random_state=0, whitening_params=UNIT,
                           fine_tune_params={"max_epochs": 3}).fit(X, index["label"])
     assert rec.fine_tuned_
-    np.testing.assert_allclose(_run(to_onnx(rec), X), rec.predict_proba(X), atol=TOL, rtol=0)
+    model = to_onnx(rec)
+    np.testing.assert_allclose(_run(model, X), rec.predict_proba(X), atol=TOL, rtol=0)
+    # the novelty model on real frames and their camera faults (its own generative DBN)
+    _assert_novelty_matches(rec, model, _probe_frames(X[::10]))
 
 
 def test_what_cannot_be_exported_says_why(tmp_path):
@@ -127,11 +282,22 @@ def test_export_command(tmp_path):
                                       str(tmp_path / "m.onnx")])
     assert result.exit_code == 0, result.output
     assert rec.novelty_ is not None
-    assert result.output.splitlines()[1].startswith("Not in the graph: the novelty model (a "
-                                                    "frame unlike the training frames gets")
+    lines = result.output.splitlines()
+    assert lines[1].startswith("and outputs 'novelty' (n,) float64, the novelty score, and "
+                               "'novel' (n,) bool, score > ")
+    # the filter of the sequence is not in the graph, and the export says so
+    assert rec.hmm_ is not None
+    assert lines[2:] == ["Not in the graph: the HMM filter (each frame alone); tinyplaces "
+                         "predict and the node have them."]
     sess = ort.InferenceSession(str(tmp_path / "m.onnx"), providers=["CPUExecutionProvider"])
-    np.testing.assert_allclose(sess.run(None, {"tiny": X[:5]})[0], rec.predict_proba(X[:5]),
-                               atol=TOL, rtol=0)
+    P, score, novel = sess.run(None, {"tiny": X[:5]})
+    np.testing.assert_allclose(P, rec.predict_proba(X[:5]), atol=TOL, rtol=0)
+    np.testing.assert_allclose(score, rec.novelty_score(X[:5]), rtol=1e-4, atol=1e-4)
+    rec.hmm_ = None                                       # nothing left out: no such line
+    save(rec, tmp_path / "m.tp")
+    result = CliRunner().invoke(app, ["export", str(tmp_path / "m.tp"), "-o",
+                                      str(tmp_path / "m.onnx")])
+    assert result.exit_code == 0 and len(result.output.splitlines()) == 2, result.output
     result = CliRunner().invoke(app, ["export", str(tmp_path / "none.tp"), "-o",
                                       str(tmp_path / "x.onnx")])
     assert result.exit_code == 1 and result.output.startswith("error:")
@@ -173,5 +339,12 @@ def test_readme_robot_snippet_gives_the_recognizers_decision(tmp_path, monkeypat
         fast = tiny_image(tmp_path / "frame.jpeg").reshape(1, 768) / 255
         assert np.abs(tiny - fast).max() <= 1 / 255 + 1e-6
     np.testing.assert_allclose(namespace["p"], rec.predict_proba(tiny)[0], atol=TOL, rtol=0)
-    assert namespace["place"] == rec.predict(tiny)[0]
+    assert namespace["place"] == rec.predict(tiny, novelty=True)[0]
+    np.testing.assert_allclose(namespace["score"], rec.novelty_score(tiny)[0], rtol=1e-4)
+    # a covered lens: the snippet answers "novel", as tinyplaces does
+    Image.new("RGB", size).save(tmp_path / "frame.jpeg", quality=95)
+    namespace = {}
+    exec(compile(_readme_snippet(), "README.md", "exec"), namespace)  # noqa: S102
+    assert namespace["place"] == "novel" == rec.predict(namespace["tiny_image"](
+        "frame.jpeg"), novelty=True)[0]
     assert namespace["rooms"] == list(rec.classes_)

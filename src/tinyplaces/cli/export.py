@@ -13,18 +13,24 @@ def export(
     model: Annotated[Path, typer.Argument(help="A model saved by tinyplaces train.")],
     out: Annotated[Path, typer.Option("--out", "-o", help="The ONNX file to write.")],
 ):
-    """Write MODEL as ONNX: tiny images (n, 768) float32 in [0, 1] -> probabilities."""
+    """Write MODEL as ONNX: tiny images (n, 768) float32 in [0, 1] -> probabilities, and
+    the novelty score and decision."""
     from tinyplaces.export import to_onnx
     from tinyplaces.tasks import load_recognizer
 
     rec = load_recognizer(model)
-    to_onnx(rec, out)
+    onnx_model = to_onnx(rec, out)
+    outputs = [o.name for o in onnx_model.graph.output]
     typer.echo(f"{out}: ONNX model, input 'tiny' (n, 768) float32 in [0, 1], output "
                f"'probabilities' (n, {len(rec.classes_)}) for {', '.join(map(str, rec.classes_))}")
-    left = [what for what, attr in (("the novelty model (a frame unlike the training "
-                                     "frames gets a room, never 'novel')", "novelty_"),
-                                    ("the HMM filter (each frame alone)", "hmm_"))
-            if getattr(rec, attr, None) is not None]
+    if "novel" in outputs:
+        typer.echo(f"and outputs 'novelty' (n,) float64, the novelty score, and 'novel' (n,) "
+                   f"bool, score > {rec.novelty_threshold_:.4g} (metadata novelty_threshold)")
+    left = [what for what, present in (
+        ("the novelty model (a frame unlike the training frames gets a room, never "
+         "'novel')", getattr(rec, "novelty_", None) is not None and "novel" not in outputs),
+        ("the HMM filter (each frame alone)", getattr(rec, "hmm_", None) is not None))
+        if present]
     if left:
         typer.echo(f"Not in the graph: {' and '.join(left)}; tinyplaces predict and the node "
                    "have them.")

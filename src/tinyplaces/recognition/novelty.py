@@ -503,6 +503,17 @@ class OrientationMLP(BaseEstimator):
         self.strip_stride_ = int(self.strip_stride) if J > 1 else 1
         return self
 
+    def _fitted_strips(self):
+        """``(width, stride)`` of the strips the fitted weights score (see
+        :meth:`decision_function`)."""
+        columns = self.coef_hidden_.shape[1]
+        width = columns // 24
+        stride = getattr(self, "strip_stride_", self.strip_stride) if width < 32 else 1
+        if width * 24 != columns or (32 - width) % stride:
+            raise InputError(f"OrientationMLP: weights of {columns} columns and "
+                             f"strip_stride_={stride} are no strips of a 24 x 32 frame.")
+        return width, stride
+
     def decision_function(self, tiny):
         """``s(t)`` of each frame: the log-odds that it is the upside-down one of the
         pair {t, rot t}; shape (n,)."""
@@ -520,11 +531,7 @@ class OrientationMLP(BaseEstimator):
             # strip for 768 columns; a file of the first strips version, without
             # strip_stride_, holds its fitted parameters). Weights are replaced, not
             # edited in place: the cache follows the arrays, not their contents.
-            width = W.shape[1] // 24
-            stride = getattr(self, "strip_stride_", self.strip_stride) if width < 32 else 1
-            if width * 24 != W.shape[1] or (32 - width) % stride:
-                raise InputError(f"OrientationMLP: weights of {W.shape[1]} columns and "
-                                 f"strip_stride_={stride} are no strips of a 24 x 32 frame.")
+            width, stride = self._fitted_strips()
             both = np.concatenate([W, _rot(W)])
             cache = self._both = (weights, np.ascontiguousarray(both.T),
                                   np.r_[self.intercept_hidden_, self.intercept_hidden_],
