@@ -103,9 +103,14 @@ GENERIC_EXPECTED = {"check_n_features_in": _NO_N_FEATURES,
 def test_place_recognizer_passes_check_estimator_on_generic_features():
     """threshold=None: with a threshold, predict answers unknown_label below it, which
     no generic check expects (a classifier's answers are its classes_)."""
-    # 16 and 8 hidden units: with (8, 4) the DBN's features miss the training accuracy
-    # of 0.83 that check_classifiers_train asks for
-    est = _GenericInputRecognizer(threshold=None, hidden_layer_sizes=(16, 8), n_iter=2,
+    # 16 hidden units: with 8 the DBN's features miss the training accuracy of 0.83 that
+    # check_classifiers_train asks for. One layer: a second one, trained for two epochs on
+    # 30 rows, hardly moves from its start, so that its units vary by 1e-5 over the rows
+    # (0.5 +- 100 float32 ulps), and the scaler divides the features' float32 rounding by
+    # that: the subset-invariance checks then pass or fail (differences of 4e-3) by how
+    # the machine's BLAS kernels round products of 10 and 30 rows (seen: AVX2 kernels
+    # fail, AVX-512 ones passed). Two layers are checked in test_recognizer.py.
+    est = _GenericInputRecognizer(threshold=None, hidden_layer_sizes=(16,), n_iter=2,
                                   random_state=0)
     results = check_estimator(est, expected_failed_checks=GENERIC_EXPECTED)
     failed = {r["check_name"] for r in results if r["status"] == "xfail"}

@@ -45,8 +45,12 @@ def test_temperature_is_fitted_on_held_out_blocks_the_head_never_saw(calibrated)
     held, kept = held_out_blocks(lengths)
     plain = PlaceRecognizer(**SMALL).fit_features(X)
     plain.fit_head(X[kept], y[kept], lengths=None)      # the head on the kept frames only
-    np.testing.assert_allclose(rec.pipeline_[-1].coef_, plain.pipeline_[-1].coef_,
-                               rtol=1e-6)
+    # the same frames' features, coded in batches of other shapes, differ by float32
+    # rounding that BLAS kernels make differently by shape (AVX2 ones: the coefficients
+    # then differ by 7e-6 of the largest); a head trained on every frame differs by 0.22
+    coef = plain.pipeline_[-1].coef_
+    np.testing.assert_allclose(rec.pipeline_[-1].coef_, coef, rtol=0,
+                               atol=1e-4 * np.abs(coef).max())
     z = plain.decision_function(X[held])
     t = TemperatureScaling().fit(z, np.searchsorted(plain.classes_, y[held])).temperature_
     assert rec.temperature_ == pytest.approx(t) and rec.temperature_ != 1.0
@@ -130,10 +134,14 @@ def test_proba_and_novelty_is_predict_proba_and_is_novel_at_once(calibrated, mon
             rec.predict_proba(frames)                     # the patch does bite
     np.testing.assert_array_equal(novel, want_novel)
     assert novel[5:8].all() and not novel.all()
-    np.testing.assert_allclose(P, want_P, rtol=0, atol=1e-6)
+    # float32 rounding: the shared path codes the frames and their rotated copies in one
+    # product of 2n rows, which BLAS kernels round differently from one of n rows (AVX2
+    # ones: up to 1.1e-5 in these probabilities, after the scaler divides the codes by
+    # spreads down to 2.3e-4; AVX-512 ones: under 1e-6)
+    np.testing.assert_allclose(P, want_P, rtol=0, atol=5e-5)
     for one in range(3):                                  # one frame at a time, as a robot
         p1, n1 = rec.proba_and_novelty(frames[one:one + 1])
-        np.testing.assert_allclose(p1, rec.predict_proba(frames[one:one + 1]), atol=1e-6)
+        np.testing.assert_allclose(p1, rec.predict_proba(frames[one:one + 1]), atol=5e-5)
         assert n1.tolist() == [novel[one]]
     assert rec.predict(frames, novelty=True)[5:8].tolist() == ["novel"] * 3
 
