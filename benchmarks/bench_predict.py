@@ -22,10 +22,10 @@ frames, the novelty model):
 
 side by side with the peer a user would write without tinyplaces: PIL full decode,
 ``convert("L").resize((32, 24), BILINEAR)``, then the same whitening, DBN and softmax;
-and, where onnxruntime is installed, the model alone (tiny image -> probabilities) in
-tinyplaces against the same model exported by ``tinyplaces export`` and run by ONNX
-Runtime (what a robot without tinyplaces runs). Prints ratios and writes JSON; asserts
-nothing about time.
+and, where onnxruntime is installed, the model alone (tiny image -> probabilities, and
+with the novelty model) in tinyplaces against the same model exported by ``tinyplaces
+export`` and run by ONNX Runtime (what a robot without tinyplaces runs). Prints ratios
+and writes JSON; asserts nothing about time.
 
     python benchmarks/bench_predict.py [--frames 1000] [--out benchmarks/results/predict.json]
 """
@@ -85,9 +85,11 @@ def percentiles(times):
 
 
 def onnx_latency(rec, paths):
-    """One tiny image -> probabilities: ``rec.predict_proba`` against the exported model in
-    ONNX Runtime (single thread each way it is configured by default). None without
-    onnxruntime."""
+    """One tiny image -> probabilities, then -> probabilities and novelty:
+    ``rec.predict_proba`` against the model exported without its novelty model, and
+    ``rec.proba_and_novelty`` against the whole exported graph, in ONNX Runtime (each
+    frame through both in turn; single thread each way it is configured by default).
+    None without onnxruntime."""
     try:
         import onnxruntime as ort
 
@@ -95,19 +97,33 @@ def onnx_latency(rec, paths):
     except ImportError:
         return None
     tiny = rec.pipeline_.named_steps["tiny"].transform(paths).reshape(len(paths), 768)
-    sess = ort.InferenceSession(to_onnx(rec).SerializeToString(),
-                                providers=["CPUExecutionProvider"])
-    ours, theirs = [], []
+
+    def session(novelty):
+        return ort.InferenceSession(to_onnx(rec, novelty=novelty).SerializeToString(),
+                                    providers=["CPUExecutionProvider"])
+
+    plain, whole = session(False), session(True)
+    times = {"proba": ([], []), "novelty": ([], [])}
     for x in tiny[:, None, :]:
-        t0 = time.perf_counter()
-        rec.predict_proba(x)
-        ours.append(time.perf_counter() - t0)
-        t0 = time.perf_counter()
-        sess.run(None, {"tiny": x})
-        theirs.append(time.perf_counter() - t0)
-    diff = np.abs(sess.run(None, {"tiny": tiny})[0] - rec.predict_proba(tiny)).max()
-    return {"tinyplaces": percentiles(ours), "onnxruntime": percentiles(theirs),
-            "onnxruntime_version": ort.__version__, "max_abs_difference": float(diff)}
+        for key, ours, sess in (("proba", rec.predict_proba, plain),
+                                ("novelty", rec.proba_and_novelty, whole)):
+            t0 = time.perf_counter()
+            ours(x)
+            times[key][0].append(time.perf_counter() - t0)
+            t0 = time.perf_counter()
+            sess.run(None, {"tiny": x})
+            times[key][1].append(time.perf_counter() - t0)
+    P, score, novel = whole.run(None, {"tiny": tiny})
+    ref_P, ref_novel = rec.proba_and_novelty(tiny)
+    ref_score = rec.novelty_score(tiny)
+    return {"tinyplaces": percentiles(times["proba"][0]),
+            "onnxruntime": percentiles(times["proba"][1]),
+            "with_novelty": {"tinyplaces": percentiles(times["novelty"][0]),
+                             "onnxruntime": percentiles(times["novelty"][1]),
+                             "max_abs_score_difference": float(np.abs(score - ref_score).max()),
+                             "novel_disagreements": int((novel != ref_novel).sum())},
+            "onnxruntime_version": ort.__version__,
+            "max_abs_difference": float(np.abs(P - ref_P).max())}
 
 
 def main():
@@ -247,6 +263,12 @@ def main():
               f" ms, p99 {o['tinyplaces']['p99_ms']:.3f} ms; ONNX Runtime median "
               f"{o['onnxruntime']['median_ms']:.3f} ms, p99 {o['onnxruntime']['p99_ms']:.3f} ms"
               f" (max |dp| {o['max_abs_difference']:.1e})")
+        w = o["with_novelty"]
+        print(f"  with novelty: tinyplaces median {w['tinyplaces']['median_ms']:.3f} ms, p99 "
+              f"{w['tinyplaces']['p99_ms']:.3f} ms; ONNX Runtime median "
+              f"{w['onnxruntime']['median_ms']:.3f} ms, p99 {w['onnxruntime']['p99_ms']:.3f} ms"
+              f" (max |dscore| {w['max_abs_score_difference']:.1e}, "
+              f"{w['novel_disagreements']} novel decisions differ)")
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(res, indent=1) + "\n")

@@ -285,15 +285,21 @@ def test_export_command(tmp_path):
     lines = result.output.splitlines()
     assert lines[1].startswith("and outputs 'novelty' (n,) float64, the novelty score, and "
                                "'novel' (n,) bool, score > ")
-    # the filter of the sequence is not in the graph, and the export says so
+    # the filter of the sequence is in the metadata, and the export says so
     assert rec.hmm_ is not None
-    assert lines[2:] == ["Not in the graph: the HMM filter (each frame alone); tinyplaces "
-                         "predict and the node have them."]
+    assert lines[2:] == ["The HMM filter of the image sequence holds a state from frame to "
+                         "frame, which a graph does not: it travels in the metadata 'hmm' "
+                         "(JSON), for the few lines of its forward step in the README."]
     sess = ort.InferenceSession(str(tmp_path / "m.onnx"), providers=["CPUExecutionProvider"])
     P, score, novel = sess.run(None, {"tiny": X[:5]})
     np.testing.assert_allclose(P, rec.predict_proba(X[:5]), atol=TOL, rtol=0)
     np.testing.assert_allclose(score, rec.novelty_score(X[:5]), rtol=1e-4, atol=1e-4)
-    rec.hmm_ = None                                       # nothing left out: no such line
+    sess_meta = sess.get_modelmeta().custom_metadata_map
+    meta = json.loads(sess_meta["hmm"])
+    np.testing.assert_array_equal(meta["transmat"], rec.hmm_.transmat_)
+    np.testing.assert_array_equal(meta["startprob"], rec.hmm_.startprob_)
+    assert float(sess_meta["novelty_threshold"]) == rec.novelty_threshold_
+    rec.hmm_ = None                                       # no filter: no such line
     save(rec, tmp_path / "m.tp")
     result = CliRunner().invoke(app, ["export", str(tmp_path / "m.tp"), "-o",
                                       str(tmp_path / "m.onnx")])
@@ -303,11 +309,46 @@ def test_export_command(tmp_path):
     assert result.exit_code == 1 and result.output.startswith("error:")
 
 
-def _readme_snippet():
-    """The Python block of README.md that follows the ``onnx-snippet`` marker."""
+def _readme_snippet(marker="onnx-snippet"):
+    """The Python block of README.md that follows the ``marker`` comment."""
     text = (Path(__file__).resolve().parents[1] / "README.md").read_text()
-    after = text.split("<!-- onnx-snippet", 1)[1]
+    after = text.split(f"<!-- {marker}:", 1)[1]
     return after.split("```python\n", 1)[1].split("```", 1)[0]
+
+
+def test_readme_hmm_snippet_filters_as_the_recognizer_does(tmp_path, monkeypatch):
+    """The README's forward step over the metadata's HMM gives HMMFilter.update's
+    posteriors and the online decisions, a covered lens mid-run (novel: no evidence)
+    among the frames."""
+    from PIL import Image
+
+    from tinyplaces.recognition import decide
+
+    X, y = _rooms_tiny()
+    rec = PlaceRecognizer(hidden_layer_sizes=(32, 16), n_iter=5, random_state=0,
+                          whitening_params=UNIT).fit(X, y)
+    assert rec.hmm_ is not None
+    to_onnx(rec, tmp_path / "places.onnx")
+    monkeypatch.chdir(tmp_path)
+    first, step = _readme_snippet(), _readme_snippet("onnx-hmm-snippet")
+    again = "posterior = " + step.split("\nposterior = ", 1)[1]    # a frame after the first
+    run = [X[3], X[5], X[50], X[51], np.zeros(768), X[52], X[90], X[91], X[92]]
+    namespace, places, want = {}, [], []
+    rec.hmm_.reset()
+    for k, frame in enumerate(run):
+        scene = np.kron(frame.reshape(24, 32), np.ones((20, 20)))  # 640 x 480
+        Image.fromarray((scene * 255).astype(np.uint8)).convert("RGB").save(
+            "frame.jpeg", quality=95)
+        exec(compile(first, "README.md", "exec"), namespace)  # noqa: S102
+        exec(compile(step if k == 0 else again, "README.md", "exec"), namespace)  # noqa: S102
+        tiny = namespace["tiny_image"]("frame.jpeg")
+        P, novel = rec.proba_and_novelty(tiny)
+        posterior = rec.hmm_.update(P[0], novel=novel[0])
+        np.testing.assert_allclose(namespace["posterior"], posterior, atol=1e-5, rtol=0)
+        places.append(namespace["place"])
+        want.append("novel" if novel[0] else decide(posterior[None], rec.classes_)[0])
+    assert places == want
+    assert places[4] == "novel" and set(places) - {"novel", "unknown"}    # and rooms
 
 
 @pytest.mark.parametrize("size", [(640, 480), (500, 375), (600, 400), (300, 420)])

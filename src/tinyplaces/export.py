@@ -14,7 +14,10 @@ The feature standardisation is folded into the softmax's weights (``A = (coef /
 scale).T``, ``b = intercept - mean @ A``) and the Gaussian layer's ``1 / sigma`` into its
 weights, so the graph holds four products for the paper's 768-256-128 model. The room
 names (column order), the confidence threshold and the tiny-image convention travel in
-the model's metadata (``classes`` as JSON, ``threshold``, ``input``).
+the model's metadata (``classes`` as JSON, ``threshold``, ``input``), and the HMM filter
+of the image sequence, which holds a state from frame to frame that a graph does not,
+as JSON (``hmm``: ``transmat``, ``startprob``, ``class_prior``, ``emission``,
+``emission_floor``) for the few lines of its forward step (README).
 
 A recognizer with a novelty model (every one trained by tinyplaces 0.1) also gets its
 novelty model, as :meth:`PlaceRecognizer.novelty_score` computes it
@@ -328,6 +331,24 @@ def _detector(g, det, S, axis1):
     g.op("Greater", [score, cut], out="novel")
 
 
+def _hmm_json(hmm):
+    """The HMM filter as JSON for the metadata ``hmm``: a filter is a loop over frames
+    with a state, which an ONNX graph (one call, no state) does not hold; its forward
+    step is a few lines of NumPy (README), :meth:`HMMFilter.update`'s::
+
+        e     = 1 (novel frame) or max(p, emission_floor) [/ class_prior if "scaled"]
+        pred  = startprob (first frame) or alpha_prev @ transmat
+        alpha = pred * e / sum(pred * e)      (pred / sum(pred) if that sum is 0)
+    """
+    from tinyplaces.recognition.temporal import _EMISSION_FLOOR
+
+    return json.dumps({
+        "transmat": np.asarray(hmm.transmat_, np.float64).tolist(),
+        "startprob": np.asarray(hmm.startprob_, np.float64).tolist(),
+        "class_prior": np.asarray(hmm.class_prior_, np.float64).tolist(),
+        "emission": hmm.emission, "emission_floor": _EMISSION_FLOOR})
+
+
 def to_onnx(rec, path=None, novelty=True):
     """The ONNX model of a fitted softmax :class:`~tinyplaces.PlaceRecognizer`.
 
@@ -410,6 +431,9 @@ def to_onnx(rec, path=None, novelty=True):
     if with_novelty:
         meta.update(novelty_threshold=repr(float(rec.novelty_threshold_)),
                     novelty_label=rec.novelty_label)
+    hmm = getattr(rec, "hmm_", None)
+    if hmm is not None:
+        meta["hmm"] = _hmm_json(hmm)
     helper.set_model_props(model, meta)
     onnx.checker.check_model(model)
     if path is not None:

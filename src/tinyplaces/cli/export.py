@@ -26,11 +26,7 @@ def export(
     if "novel" in outputs:
         typer.echo(f"and outputs 'novelty' (n,) float64, the novelty score, and 'novel' (n,) "
                    f"bool, score > {rec.novelty_threshold_:.4g} (metadata novelty_threshold)")
-    left = [what for what, present in (
-        ("the novelty model (a frame unlike the training frames gets a room, never "
-         "'novel')", getattr(rec, "novelty_", None) is not None and "novel" not in outputs),
-        ("the HMM filter (each frame alone)", getattr(rec, "hmm_", None) is not None))
-        if present]
-    if left:
-        typer.echo(f"Not in the graph: {' and '.join(left)}; tinyplaces predict and the node "
-                   "have them.")
+    if getattr(rec, "hmm_", None) is not None:
+        typer.echo("The HMM filter of the image sequence holds a state from frame to frame, "
+                   "which a graph does not: it travels in the metadata 'hmm' (JSON), for "
+                   "the few lines of its forward step in the README.")
