@@ -210,6 +210,74 @@ def test_onnx_novelty_of_older_and_partial_models():
             raise AssertionError(f"{name}: {exc}") from exc
 
 
+def test_a_dead_unit_keeps_its_probabilities():
+    """A DBN unit off on every training frame (sigmoid of -21 and below: 1e-10) that the
+    feature scaler divides by its spread of 1e-10: the graph's logistic is exact to
+    float32 rounding there (ONNX Runtime's Sigmoid gives 0 from -18 down, and moved
+    these probabilities by 0.06)."""
+    X, y = _rooms_tiny()
+    rec = PlaceRecognizer(n_iter=3, random_state=0, hidden_layer_sizes=(32, 16),
+                          whitening_params=UNIT).fit_features(X)
+    first = rec.pipeline_.named_steps["dbn"].layers_[0]
+    x = rec._whiten(X) @ first.components_.T + first.intercept_hidden_
+    c = first.intercept_hidden_.copy()
+    c[0] -= 21 + x[:, 0].max()                              # unit 0: below -21 on all
+    first.intercept_hidden_ = c
+    dbn = rec.pipeline_.named_steps["dbn"]
+    rec.pipeline_.named_steps["scale"].fit(dbn.transform(rec._whiten(X)))
+    rec.fit_head(X, y)
+    assert rec.pipeline_.named_steps["scale"].scale_.min() < 1e-8
+    np.testing.assert_allclose(_run(to_onnx(rec), X), rec.predict_proba(X), atol=TOL, rtol=0)
+
+
+def test_onnx_novelty_at_its_edges():
+    """A pixel exactly at the clipping level counts as clipped; a frame scoring exactly
+    at the cut is not novel (above it is); an infinite cut scores by the most unusual
+    statistic, as tinyplaces does."""
+    from tinyplaces.recognition.novelty import _CLIPPED, STATISTICS
+
+    X, y = _rooms_tiny()
+    rec = PlaceRecognizer(hidden_layer_sizes=(32, 16), n_iter=3, random_state=0,
+                          whitening_params=UNIT).fit(X, y)
+    frames = X[[0, 0, 2, 3]].copy()            # the first two: one frame, two edges
+    frames[0, :100] = np.float32(_CLIPPED)                    # at the level: clipped
+    frames[1, :100] = np.nextafter(np.float32(_CLIPPED), np.float32(0))   # just under
+    k = list(STATISTICS).index("clipped")
+    _, S, _, _ = _novelty_run(to_onnx(rec), frames)
+    S_ref = rec._novelty_statistics(frames)
+    np.testing.assert_allclose(S[:, k], S_ref[:, k], rtol=1e-6)
+    assert S[0, k] - S[1, k] == pytest.approx(100 / 768, rel=1e-5)
+    # a cut exactly at a frame's most unusual z (its score when above the cut): not
+    # novel, the squashed sum under it; one ulp lower: novel. Each implementation at
+    # its own top (they may differ in the last bits)
+    det = rec.novelty_
+    rec.novelty_threshold_ = -1.0                          # every frame above the cut
+    top = det._z(S_ref).max(axis=1)
+    _, _, onnx_top, _ = _novelty_run(to_onnx(rec), frames)
+    np.testing.assert_allclose(onnx_top, top, rtol=1e-4)
+    for cut, novel_at in ((top[2], False), (np.nextafter(top[2], -np.inf), True)):
+        rec.novelty_threshold_ = cut
+        assert rec.is_novel(frames)[2] == novel_at
+    for cut, novel_at in ((onnx_top[2], False), (np.nextafter(onnx_top[2], -np.inf), True)):
+        rec.novelty_threshold_ = cut
+        _, _, onnx_score, novel = _novelty_run(to_onnx(rec), frames)
+        assert novel[2] == novel_at
+        assert (onnx_score[2] < cut) if not novel_at else (onnx_score[2] == onnx_top[2])
+    # an older detector ranks by the max alone: a score exactly at the cut, not novel
+    below, det.below_cut_ = det.below_cut_, "max"
+    rec.novelty_threshold_ = top[2]
+    assert rec.novelty_score(frames)[2] == top[2] and not rec.is_novel(frames)[2]
+    rec.novelty_threshold_ = onnx_top[2]
+    _, _, onnx_score, novel = _novelty_run(to_onnx(rec), frames)
+    assert onnx_score[2] == onnx_top[2] and not novel[2]
+    det.below_cut_ = below
+    for cut in (np.inf, -np.inf):
+        rec.novelty_threshold_ = cut
+        _, _, onnx_score, novel = _novelty_run(to_onnx(rec), frames)
+        np.testing.assert_allclose(onnx_score, rec.novelty_score(frames), rtol=1e-4)
+        np.testing.assert_array_equal(novel, rec.is_novel(frames))
+
+
 def test_onnx_without_novelty():
     X, y = _rooms_tiny()
     rec = PlaceRecognizer(hidden_layer_sizes=(16,), n_iter=2, random_state=0,

@@ -5,13 +5,18 @@ The graph maps tiny images to room probabilities, exactly as
 
     tiny (n, 768) float32 in [0, 1]                       input "tiny"
       -> ZCA whitening        (x - mean) @ Z.T             Sub, MatMul
-      -> DBN, per layer       sigmoid(v @ (W / sigma).T + c)  MatMul, Add, Sigmoid
+      -> DBN, per layer       sigmoid(v @ (W / sigma).T + c)  MatMul, Add, Exp, ...
       (-> every layer's codes side by side, DBN(output="all")     Concat)
       -> scaling + softmax    softmax(h @ A + b)           MatMul, Add, Softmax
                                                            output "probabilities" (n, k)
 
-The feature standardisation is folded into the softmax's weights (``A = (coef /
-scale).T``, ``b = intercept - mean @ A``) and the Gaussian layer's ``1 / sigma`` into its
+The logistic function is written out, ``1 / (1 + exp(-z))``: ONNX Runtime's float32
+``Sigmoid`` is an approximation that gives 0 from ``z`` about -18 down (SciPy's
+``expit(-20)`` is 2.1e-9), and a unit the DBN leaves nearly dead on every training
+frame, which the feature scaler divides by its tiny spread, then moved the
+probabilities by 0.06 (``tests/test_export.py``). The feature standardisation is folded
+into the softmax's weights (``A = (coef / scale).T``,
+``b = intercept - mean @ A``) and the Gaussian layer's ``1 / sigma`` into its
 weights, so the graph holds four products for the paper's 768-256-128 model. The room
 names (column order), the confidence threshold and the tiny-image convention travel in
 the model's metadata (``classes`` as JSON, ``threshold``, ``input``), and the HMM filter
@@ -24,18 +29,22 @@ novelty model, as :meth:`PlaceRecognizer.novelty_score` computes it
 (:mod:`tinyplaces.recognition.novelty`): the eleven statistics of each frame (the DBN's
 free energy of the frame and of its rotated copy, the orientation network's strips, the
 distance of the DBN's code to the bank of training codes, the frame's own brightness,
-contrast, roughness, clipping and darkest pixel), the detector's one-sided scaling, its
-most unusual statistic and the squashed sum under the cut::
+contrast, roughness, top-bottom contrast (upright), clipping and darkest pixel), the
+detector's one-sided scaling, its most unusual statistic and the squashed sum under the
+cut::
 
       -> output "novelty" (n,) float64     the novelty score
       -> output "novel"   (n,) bool        score > novelty_threshold (metadata too)
 
 The frame's own statistics, the orientation network and the detector run in float64 as
-they do in tinyplaces; the whitening and the DBN in float32, as they do there.
+they do in tinyplaces; the whitening and the DBN in float32, as they do there. Where
+the novelty model's DBN is the classifier's (every DBN recognizer but a fine-tuned one),
+the graph codes each frame once for both.
 
 Built with the ``onnx`` package (the extra ``tinyplaces[onnx]``); checked against
 ONNX Runtime in the tests (probabilities within 1e-5 of ``predict_proba``, novelty
-scores within 1e-5 relative of ``novelty_score``, the same novel frames).
+statistics within 1e-4 of their scale, scores within 1e-4 of ``novelty_score``, the
+same novel frames).
 """
 
 import json
@@ -105,8 +114,8 @@ def _rbm_layers(dbn):
 
 class _Graph:
     """Nodes and initializers of an ONNX graph under construction, each tensor named
-    once; :meth:`const` gives one initializer per array (the classifier's and the novelty
-    model's shared weights are stored once)."""
+    once; :meth:`const` gives one initializer per array object (and dtype), so that a
+    constant asked for twice is stored once."""
 
     def __init__(self, helper, numpy_helper):
         self.helper, self.numpy_helper = helper, numpy_helper
@@ -130,24 +139,41 @@ class _Graph:
         self.nodes.append(self.helper.make_node(op_type, list(inputs), [out], **attrs))
         return out
 
+    def sigmoid(self, z, hint=None):
+        """``1 / (1 + exp(-z))``, float32, to float32 rounding over the whole range (see
+        the module docstring: not ONNX Runtime's ``Sigmoid``)."""
+        e = self.op("Exp", [self.op("Neg", [z])])
+        one = self.const(np.float32(1), "one", np.float32)
+        return self.op("Reciprocal", [self.op("Add", [e, one])], hint)
 
-def _novelty_outputs(g, rec, whitening, whitened, first_input):
+    def layer(self, x, W, c, hint=None):
+        """``sigmoid(x @ W + c)`` with the initializers named ``W``, ``c``: the
+        pre-activation and the activation."""
+        z = self.op("Add", [self.op("MatMul", [x, W]), c])
+        return z, self.sigmoid(z, hint)
+
+
+def _novelty_outputs(g, rec, whitening, whitened, coded):
     """Add the novelty model to graph ``g``: from the input ``tiny``, the classifier's
-    whitening ``whitening`` (the names of its mean and matrix), its whitened frames
-    ``whitened`` (float32) and, where the novelty DBN is the classifier's, its first
-    layer's input ``first_input`` (float32, (n, n_hidden); None: computed here). Outputs
-    ``novelty`` (float64) and ``novel`` (bool)."""
+    whitening ``whitening`` (the names of its mean and matrix) and its whitened frames
+    ``whitened`` (float32). ``coded``: where the novelty model's DBN is the classifier's,
+    the classifier's DBN in the graph, ``(weights, pre, codes)``: per layer the names of
+    its ``(W, c)``, of its pre-activation and of its codes; None: the novelty model's
+    DBN is added. Outputs ``novelty`` (float64) and ``novel`` (bool)."""
     from tinyplaces.recognition import novelty as nv
 
     f32, f64 = np.float32, np.float64
     dbn = rec._novelty_dbn()
-    layers = _rbm_layers(dbn)
-    W1 = g.const(layers[0][0], "nov_W1", f32)
-    c1 = g.const(layers[0][1], "nov_c1", f32)
     first = dbn.layers_[0]
-
-    def first_layer_input(v):
-        return g.op("Add", [g.op("MatMul", [v, W1]), c1])
+    if coded is None:
+        names = [(g.const(W, f"nov_W{i}", f32), g.const(c, f"nov_c{i}", f32))
+                 for i, (W, c) in enumerate(_rbm_layers(dbn), start=1)]
+        x, h = g.layer(whitened, *names[0])
+        pre, codes = [x], [h]
+        for W, c in names[1:]:
+            codes.append(g.layer(codes[-1], W, c)[1])
+    else:
+        names, pre, codes = coded
 
     def free_energy(v, x):
         # sum_i ((v_i - b_i) / sigma_i)^2 / 2 - sum_j softplus(x_j), (n,) float32
@@ -164,15 +190,14 @@ def _novelty_outputs(g, rec, whitening, whitened, first_input):
     reverse = g.const(np.arange(767, -1, -1, dtype=np.int64), "reverse")
     rotated = g.op("Gather", ["tiny", reverse], axis=1)                 # (n, 768)
     whitened_r = g.op("MatMul", [g.op("Sub", [rotated, whitening[0]]), whitening[1]])
-    x = first_input if first_input is not None else first_layer_input(whitened)
-    x_r = first_layer_input(whitened_r)
+    x = pre[0]
+    x_r, h_r = g.layer(whitened_r, *names[0])
     F, F_r = free_energy(whitened, x), free_energy(whitened_r, x_r)
     columns = {"free_energy": F, "upside_down": g.op("Sub", [F, F_r])}
-    h1 = g.op("Sigmoid", [x])
 
     orientation = getattr(rec, "novelty_orientation_", None)
     if isinstance(orientation, np.ndarray):      # the linear read-out of older models
-        d = g.op("Sub", [h1, g.op("Sigmoid", [x_r])])
+        d = g.op("Sub", [codes[0], h_r])
         columns["orientation"] = g.op("MatMul", [g.op("Cast", [d], to=11),
                                                  g.const(orientation, "orient_w", f64)])
     elif orientation is not None:
@@ -180,12 +205,7 @@ def _novelty_outputs(g, rec, whitening, whitened, first_input):
 
     neighbours = getattr(rec, "novelty_neighbours_", None)
     if neighbours is not None:
-        code = h1
-        for i, (W, c) in enumerate(layers[1:], start=2):
-            code = g.op("Sigmoid", [g.op("Add", [g.op("MatMul", [code, g.const(W, f"nov_W{i}",
-                                                                             f32)]),
-                                                 g.const(c, f"nov_c{i}", f32)])])
-        columns["neighbour"] = _neighbour(g, neighbours, code, axis1)
+        columns["neighbour"] = _neighbour(g, neighbours, codes[-1], axis1)
 
     columns.update(_frame_statistics(g, axis1))
     S = []
@@ -196,7 +216,7 @@ def _novelty_outputs(g, rec, whitening, whitened, first_input):
                                g.const(np.array([1], np.int64), "e1")])
             col = g.op("ConstantOfShape", [n], value=g.helper.make_tensor(
                 "zero", 11, [1], [0.0]))
-        elif name in ("free_energy", "upside_down", "neighbour", "clipped"):
+        elif name in ("free_energy", "upside_down", "clipped"):
             col = g.op("Cast", [col], to=11)                 # float32 -> float64
         S.append(g.op("Unsqueeze", [col, axis1]))
     # (n, 11) float64; named, so that a test can read it as an output
@@ -240,7 +260,7 @@ def _standardised(g, axis1):
 
 
 def _neighbour(g, neighbours, code, axis1):
-    """:meth:`CodeNeighbours.distance` of the top codes ``code`` (float32), (n,) float32."""
+    """:meth:`CodeNeighbours.distance` of the top codes ``code`` (float32), (n,) float64."""
     f32, f64 = np.float32, np.float64
     z = g.op("Div", [g.op("Sub", [g.op("Cast", [code], to=11),
                                   g.const(neighbours.mean_, "nb_mean", f64)]),
@@ -253,8 +273,8 @@ def _neighbour(g, neighbours, code, axis1):
     two = g.const(np.float32(2), "two", f32)
     gap = g.op("Max", [g.op("Sub", [two, g.op("Mul", [two, best])]),
                        g.const(np.float32(0), "zero32", f32)])
-    # float64 as tinyplaces takes the root (of the float32 similarity)
-    return g.op("Cast", [g.op("Sqrt", [g.op("Cast", [gap], to=11)])], to=1)
+    # the root in float64, as tinyplaces takes it (of the float32 similarity)
+    return g.op("Sqrt", [g.op("Cast", [gap], to=11)])
 
 
 def _frame_statistics(g, axis1):
@@ -387,7 +407,7 @@ def to_onnx(rec, path=None, novelty=True):
     all_layers = dbn is not None and dbn.output == "all"   # the head reads every layer
     with_novelty = novelty and getattr(rec, "novelty_", None) is not None
     g = _Graph(helper, numpy_helper)
-    codes, pre = [], []
+    codes, pre, weights = [], [], []
     x = "tiny"
     for i, (W, c, act) in enumerate(layers):
         if act == "Softmax" and all_layers and len(codes) > 1:
@@ -402,18 +422,20 @@ def to_onnx(rec, path=None, novelty=True):
             x = whitened = g.op("MatMul", [g.op("Sub", [x, cn]), Wn], "whitened")
             whitening = (cn, Wn)               # the novelty model's whitening too
             continue
-        z = g.op("Add", [g.op("MatMul", [x, Wn]), cn], f"z{i}")
         if act == "Sigmoid":
+            z, x = g.layer(x, Wn, cn, f"h{i}")
             pre.append(z)
-            x = g.op("Sigmoid", [z], f"h{i}")
             codes.append(x)
+            weights.append((Wn, cn))
         else:
+            z = g.op("Add", [g.op("MatMul", [x, Wn]), cn], f"z{i}")
             g.op("Softmax", [z], out="probabilities", axis=1)
     outputs = [helper.make_tensor_value_info("probabilities", TensorProto.FLOAT,
                                              ["n", len(rec.classes_)])]
     if with_novelty:
         shared = rec._novelty_shares_dbn() and pre
-        _novelty_outputs(g, rec, whitening, whitened, pre[0] if shared else None)
+        _novelty_outputs(g, rec, whitening, whitened,
+                         (weights, pre, codes) if shared else None)
         outputs += [helper.make_tensor_value_info("novelty", TensorProto.DOUBLE, ["n"]),
                     helper.make_tensor_value_info("novel", TensorProto.BOOL, ["n"])]
     graph = helper.make_graph(
