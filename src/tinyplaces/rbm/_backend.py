@@ -18,6 +18,9 @@ from tinyplaces.exceptions import InputError
 
 __all__ = ["get_backend", "NumpyBackend", "TorchBackend"]
 
+# up to this many rows, a product goes row by row (NumpyBackend.affine)
+_ROWS_APART = 3
+
 
 class NumpyBackend:
     """Operations on NumPy arrays, in place where that saves a pass over memory."""
@@ -102,8 +105,15 @@ class NumpyBackend:
         return np.matmul(a, b, out=out)
 
     def affine(self, x, w, bias, out):
-        """``out <- x @ w + bias`` (bias broadcast over rows)."""
-        np.matmul(x, w, out=out)
+        """``out <- x @ w + bias`` (bias broadcast over rows). Two or three rows (a frame
+        and its rotated copy, coded for the novelty statistics) go one matrix-vector
+        product each: OpenBLAS's GEMM of so few rows took 2-3x as long as that
+        (``benchmarks/bench_predict.py``, DEVELOPERS.md)."""
+        if 2 <= x.shape[0] <= _ROWS_APART:
+            for row, out_row in zip(x, out, strict=True):
+                np.matmul(row, w, out=out_row)
+        else:
+            np.matmul(x, w, out=out)
         np.add(out, bias, out=out)
         return out
 
