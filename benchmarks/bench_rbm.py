@@ -32,6 +32,7 @@ import json
 import os
 import platform
 import time
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -111,6 +112,7 @@ def main(argv=None):
     threadpool_limits(args.threads)
 
     from tinyplaces import GaussianBernoulliRBM
+    from tinyplaces.rbm._backend import cpu_bfloat16_products
 
     rng = np.random.default_rng(0)
     X = rng.standard_normal((args.rows, 768)).astype(np.float32)
@@ -143,12 +145,15 @@ def main(argv=None):
         torch.set_num_threads(args.threads)
         runs["tinyplaces_torch_cpu"] = ours("torch")
         runs["tinyplaces_torch_cpu_bf16"] = ours("torch", "bfloat16")
+        bf16_native = cpu_bfloat16_products(torch)
+        # the backend's warning of emulated products is printed as the result's line
+        warnings.filterwarnings("ignore", message="training_precision='bfloat16' on a CPU")
         runs["bare_gemm_torch"] = lambda: bare_gemms_torch(X, n_hid, bs)
         torch_version = torch.__version__
         torch_threads = torch.get_num_threads()
         ours("torch")()                      # warm-up: torch's first call pays its start
     except ImportError:
-        torch_version = torch_threads = None
+        torch_version = torch_threads = bf16_native = None
     # interleaved rounds, best of each: the machine's speed drifts, and a drift then
     # touches every contender alike rather than whichever ran during it
     load_before = os.getloadavg()
@@ -201,8 +206,10 @@ def main(argv=None):
           f"{bound:.2f}x (no float32 CD-1 epoch beats scikit-learn by more)")
     if "tinyplaces_torch_cpu_bf16" in results:
         bf = ratios["sklearn_over_torch_bf16"]
-        print(f"  torch, bfloat16 products: {bf:.2f}x faster than scikit-learn (the 3x target "
-              f"with bfloat16 products: {'met' if bf >= 3 else 'NOT met'}), "
+        native = {True: "in hardware", False: "emulated: no AVX512-BF16 or AMX-BF16",
+                  None: "unknown whether in hardware"}[bf16_native]
+        print(f"  torch, bfloat16 products ({native}): {bf:.2f}x faster than scikit-learn "
+              f"(the 3x target with bfloat16 products: {'met' if bf >= 3 else 'NOT met'}), "
               f"{ratios['torch_over_torch_bf16']:.2f}x float32 torch")
     profile_rows = None
     if args.profile and torch_version is not None:
@@ -230,7 +237,8 @@ def main(argv=None):
            "load_average_before_after": load,
            "machine": {"python": platform.python_version(), "cpu": platform.processor(),
                        "numpy": np.__version__, "torch": torch_version,
-                       "torch_threads": torch_threads, "blas": blas}}
+                       "torch_threads": torch_threads, "blas": blas,
+                       "bfloat16_products_in_hardware": bf16_native}}
     path = Path(args.out)
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(out, indent=2))

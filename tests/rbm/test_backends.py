@@ -220,3 +220,37 @@ def test_bfloat16_precision_needs_the_torch_backend_and_reaches_every_dbn_layer(
     same = DBN((4, 3), n_iter=2, backend="torch", training_precision="bfloat16",
                random_state=0).fit(X)
     np.testing.assert_array_equal(dbn.transform(X), same.transform(X))
+
+
+@pytest.mark.parametrize("caps,warns", [
+    ({"architecture": "x86_64", "avx512_bf16": False, "amx_bf16": False}, True),
+    ({"architecture": "x86_64", "avx512_bf16": True, "amx_bf16": False}, False),
+    ({"architecture": "x86_64", "avx512_bf16": False, "amx_bf16": True}, False),
+    ({"architecture": "aarch64"}, False),                 # not known: no warning
+])
+def test_bfloat16_on_a_cpu_without_its_instructions_warns(monkeypatch, caps, warns):
+    """Emulated bfloat16 products ran 16x slower than float32 on an AVX2 CPU: asking for
+    them there warns; with AVX512-BF16 or AMX-BF16, or where it cannot tell, it does not
+    (float32 never does)."""
+    import warnings
+
+    monkeypatch.setattr(torch.cpu, "get_capabilities", lambda: caps)
+    with warnings.catch_warnings(record=True) as seen:
+        warnings.simplefilter("always")
+        get_backend("torch", np.float32, precision="bfloat16")
+        get_backend("torch", np.float32)
+    texts = [str(w.message) for w in seen]
+    assert len(texts) == int(warns), texts
+    if warns:
+        assert "AVX512-BF16" in texts[0] and "'float32' is faster here" in texts[0]
+
+
+def test_the_bfloat16_warning_points_at_the_caller(monkeypatch):
+    """The warning names the line that fit the model, not the backend's."""
+    monkeypatch.setattr(torch.cpu, "get_capabilities",
+                        lambda: {"architecture": "x86_64", "avx512_bf16": False})
+    X = np.random.default_rng(0).standard_normal((40, 6)).astype(np.float32)
+    with pytest.warns(UserWarning, match="bfloat16 instructions") as seen:
+        GaussianBernoulliRBM(3, n_iter=1, backend="torch", training_precision="bfloat16",
+                             random_state=0).fit(X)
+    assert seen[0].filename == __file__

@@ -12,6 +12,9 @@ slower on these shapes here, and alternating between two BLAS thread pools costs
 Importing this module never imports torch; :func:`get_backend` imports it on demand.
 """
 
+import os
+import warnings
+
 import numpy as np
 
 from tinyplaces.exceptions import InputError
@@ -192,6 +195,13 @@ class TorchBackend:
                              "'float32' or 'bfloat16'.")
         self.low = torch.bfloat16 if precision == "bfloat16" else None
         self._W = self._W_low = None
+        if self.low is not None and self.device.type == "cpu" and \
+                cpu_bfloat16_products(torch) is False:
+            warnings.warn(
+                "training_precision='bfloat16' on a CPU without bfloat16 instructions "
+                "(AVX512-BF16 or AMX-BF16): torch emulates the bfloat16 products, which ran "
+                "16x slower than float32 ones on an AVX2 CPU (benchmarks/bench_rbm.py); "
+                "'float32' is faster here.", UserWarning, stacklevel=_callers_level())
 
     def asarray(self, x):
         """``x`` on the device; shares memory with a NumPy array on the CPU."""
@@ -324,6 +334,36 @@ def _signs(be, n, n_pos):
         signs[n_pos:] = -1
         signs = cache[(n, n_pos)] = be.copy(signs)
     return signs
+
+
+def _callers_level():
+    """The ``stacklevel`` that names, to the function calling this one, the first frame
+    outside tinyplaces and scikit-learn (whose ``fit`` wrapper sits between): the
+    user's line, however deep the backend was made."""
+    import sys
+
+    inside = (os.path.dirname(os.path.dirname(__file__)) + os.sep, "sklearn" + os.sep)
+    frame, level = sys._getframe(1), 1
+    while frame is not None and (frame.f_code.co_filename.startswith(inside[0])
+                                 or inside[1] in frame.f_code.co_filename):
+        frame, level = frame.f_back, level + 1
+    return level
+
+
+def cpu_bfloat16_products(torch):
+    """Whether this CPU multiplies bfloat16 in hardware (x86: AVX512-BF16 or AMX-BF16),
+    from ``torch.cpu.get_capabilities()``; None where that does not tell (other
+    architectures, a torch without it)."""
+    get = getattr(getattr(torch, "cpu", None), "get_capabilities", None)
+    if get is None:
+        return None
+    try:
+        caps = get()
+    except Exception:          # a torch build whose CPU probe fails: do not guess
+        return None
+    if caps.get("architecture") not in ("x86_64", "x86", "AMD64"):
+        return None
+    return bool(caps.get("avx512_bf16") or caps.get("amx_bf16"))
 
 
 def require_torch():
