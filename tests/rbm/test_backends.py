@@ -8,6 +8,10 @@ from tinyplaces.rbm._backend import NumpyBackend, get_backend
 
 torch = pytest.importorskip("torch", reason="the torch backend needs PyTorch")
 
+# the warning of emulated bfloat16 products, on CPUs without them, is tested by name below
+pytestmark = pytest.mark.filterwarnings(
+    "ignore:training_precision='bfloat16' on a CPU without:UserWarning")
+
 
 @pytest.mark.parametrize("dtype", [np.float32, np.float64])
 def test_backend_primitives_agree_with_numpy_formulas(dtype):

@@ -44,6 +44,8 @@ __all__ = ["NOT_READ", "load_data", "load_inputs", "refuse_selections"]
 # that cannot be read, a link to nothing), not for one of its frames: predict gives it
 # a row of its own
 NOT_READ = ": not read"
+# why a file named .tar is not read: it names the three ways it happens
+_UNREADABLE_TAR = "not a readable tar (empty, cut off inside its first header, or not a tar)"
 
 
 def refuse_selections(path, what, hint, *selections):
@@ -302,8 +304,7 @@ def load_inputs(inputs, *, topic=None):
                                    "reason": f"{dangling_link(f)}{NOT_READ}"})
                 elif f.is_file() and f.suffix.lower() == ".tar":   # empty, cut, not a tar
                     unread.append({"source": str(f), "member": "",
-                                   "reason": "not a readable tar (empty, cut off inside its "
-                                             f"first header, or not a tar){NOT_READ}"})
+                                   "reason": f"{_UNREADABLE_TAR}{NOT_READ}"})
             warn_skipped(unread, stacklevel=3)
             if unread:
                 parts.append(FrameIndex(skipped=unread))
@@ -329,8 +330,7 @@ def load_inputs(inputs, *, topic=None):
             continue
         if not tarfile.is_tarfile(p):
             if p.suffix.lower() == ".tar":
-                raise InputError(f"{p} is not a readable tar (empty, cut off inside its "
-                                 "first header, or not a tar at all).")
+                raise InputError(f"{p} is {_UNREADABLE_TAR}.")
             raise InputError(f"{p} is neither an image file ({kinds}), a folder, a tar of "
                              "images, nor a ROS bag.")
         parts += _tar_frames(p, is_image, kinds)
