@@ -88,7 +88,7 @@ def onnx_latency(rec, paths):
     """One tiny image -> probabilities, then -> probabilities and novelty:
     ``rec.predict_proba`` against the model exported without its novelty model, and
     ``rec.proba_and_novelty`` against the whole exported graph, in ONNX Runtime (each
-    frame through both in turn; single thread each way it is configured by default).
+    frame through both in turn, one pair at a time; each as it is configured by default).
     None without onnxruntime."""
     try:
         import onnxruntime as ort
@@ -104,9 +104,12 @@ def onnx_latency(rec, paths):
 
     plain, whole = session(False), session(True)
     times = {"proba": ([], []), "novelty": ([], [])}
-    for x in tiny[:, None, :]:
-        for key, ours, sess in (("proba", rec.predict_proba, plain),
-                                ("novelty", rec.proba_and_novelty, whole)):
+    # one loop per pair: two sessions run in turn each wait on the other's spinning
+    # thread pool (measured: the whole graph's p99 0.47 ms alone, 4.4 ms so), which a
+    # robot with one session does not see
+    for key, ours, sess in (("proba", rec.predict_proba, plain),
+                            ("novelty", rec.proba_and_novelty, whole)):
+        for x in tiny[:, None, :]:
             t0 = time.perf_counter()
             ours(x)
             times[key][0].append(time.perf_counter() - t0)
