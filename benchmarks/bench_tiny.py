@@ -287,7 +287,7 @@ def main(argv=None):
                 rows[k]["ratio_vs_decoder_limit_cpu"] = rows[k]["frames_per_cpu_s"] / limit_cpu
     t2 = rows["tinyplaces_2"]
     targets = {"2 workers >= 90% of the decoder limit": (
-                   f"{100 * t2['ratio_vs_decoder_limit']:.0f}%", "90%",
+                   f"{100 * t2['ratio_vs_decoder_limit']:.1f}%", "90%",
                    t2["ratio_vs_decoder_limit"] >= 0.9),
                "2 workers >= 1,500 frames/s": (f"{t2['frames_per_s']:.0f}", "1500",
                                                t2["frames_per_s"] >= 1500)}
