@@ -204,6 +204,7 @@ def test_an_ensemble_averages_its_members(torch, fitted):
                                atol=1e-6)
 
 
+@pytest.mark.filterwarnings("ignore:training_precision='bfloat16' on a CPU without")
 def test_dataset_normalisation_jitter_and_bfloat16_training(torch):
     X, y = stripes()
     cnn = TinyCNN(**FAST, input_normalization="dataset", brightness=0.1,
@@ -212,6 +213,25 @@ def test_dataset_normalisation_jitter_and_bfloat16_training(torch):
     assert cnn.input_mean_ == pytest.approx(float(X[np.setdiff1d(
         np.arange(len(X)), held_out_rows(y, None, 0.1))].mean()), rel=1e-5)
     assert cnn.predict_proba((X * 255).astype(np.uint8)).shape == (len(X), 3)
+
+
+@pytest.mark.parametrize("bf16", [False, True])
+def test_bfloat16_training_on_a_cpu_without_its_instructions_warns(torch, monkeypatch, bf16):
+    """As the RBMs' backend does: emulated bfloat16 trains the CNN 13x slower or more
+    (two epochs, an AVX2 CPU); the warning names the caller's line."""
+    import warnings
+
+    monkeypatch.setattr(torch.cpu, "get_capabilities",
+                        lambda: {"architecture": "x86_64", "avx512_bf16": bf16})
+    X, y = stripes()
+    with warnings.catch_warnings(record=True) as seen:
+        warnings.simplefilter("always")
+        TinyCNN(**FAST, training_precision="bfloat16").fit(X, y)
+        TinyCNN(**FAST).fit(X, y)
+    ours = [w for w in seen if "bfloat16 instructions" in str(w.message)]
+    assert len(ours) == (0 if bf16 else 1)
+    if ours:
+        assert ours[0].filename == __file__
 
 
 def test_save_load_round_trip_without_pickle(fitted, tmp_path):

@@ -195,13 +195,8 @@ class TorchBackend:
                              "'float32' or 'bfloat16'.")
         self.low = torch.bfloat16 if precision == "bfloat16" else None
         self._W = self._W_low = None
-        if self.low is not None and self.device.type == "cpu" and \
-                cpu_bfloat16_products(torch) is False:
-            warnings.warn(
-                "training_precision='bfloat16' on a CPU without bfloat16 instructions "
-                "(AVX512-BF16 or AMX-BF16): torch emulates the bfloat16 products, which ran "
-                "16x slower than float32 ones on an AVX2 CPU (benchmarks/bench_rbm.py); "
-                "'float32' is faster here.", UserWarning, stacklevel=_callers_level())
+        if self.low is not None:
+            warn_if_emulated_bfloat16(torch, self.device)
 
     def asarray(self, x):
         """``x`` on the device; shares memory with a NumPy array on the CPU."""
@@ -364,6 +359,19 @@ def cpu_bfloat16_products(torch):
     if caps.get("architecture") not in ("x86_64", "x86", "AMD64"):
         return None
     return bool(caps.get("avx512_bf16") or caps.get("amx_bf16"))
+
+
+def warn_if_emulated_bfloat16(torch, device):
+    """Warn, naming the user's line, where ``training_precision="bfloat16"`` trains on
+    a CPU that :func:`cpu_bfloat16_products` says lacks bfloat16 instructions: torch
+    emulates them there, far slower than float32 (measured on an AVX2 CPU: a CD-1 epoch
+    16x, two epochs of the CNN 13x and more)."""
+    if torch.device(device).type == "cpu" and cpu_bfloat16_products(torch) is False:
+        warnings.warn(
+            "training_precision='bfloat16' on a CPU without bfloat16 instructions "
+            "(AVX512-BF16 or AMX-BF16): torch emulates them, and training ran 13-16x "
+            "slower than in float32 on an AVX2 CPU (benchmarks/bench_rbm.py); 'float32' is "
+            "faster here.", UserWarning, stacklevel=_callers_level())
 
 
 def require_torch():

@@ -49,6 +49,7 @@ from sklearn.utils.validation import check_is_fitted
 
 from tinyplaces._validation import Interval, StrOptions, validate_parameter_constraints
 from tinyplaces.exceptions import InputError
+from tinyplaces.rbm._backend import warn_if_emulated_bfloat16
 
 __all__ = ["TinyCNN", "held_out_rows"]
 
@@ -477,6 +478,8 @@ class TinyCNN(ClassifierMixin, BaseEstimator):
         self.input_scale_ = float(max(X[train].std(), _IMAGE_EPS))
         log = logging.getLogger("tinyplaces")
         device = self._device(torch)
+        if self.training_precision == "bfloat16":
+            warn_if_emulated_bfloat16(torch, device)
         seeds = check_random_state(self.random_state).randint(
             np.iinfo(np.int32).max, size=self.n_members)
         with _torch_threads(torch, self.n_threads):
