@@ -88,7 +88,7 @@ def onnx_latency(rec, paths):
     """One tiny image -> probabilities, then -> probabilities and novelty:
     ``rec.predict_proba`` against the model exported without its novelty model, and
     ``rec.proba_and_novelty`` against the whole exported graph, in ONNX Runtime (each
-    frame through both in turn, one pair at a time; each as it is configured by default).
+    in its own loop over the frames, two alternate rounds; each as configured by default).
     None without onnxruntime."""
     try:
         import onnxruntime as ort
@@ -104,18 +104,18 @@ def onnx_latency(rec, paths):
 
     plain, whole = session(False), session(True)
     times = {"proba": ([], []), "novelty": ([], [])}
-    # one loop per pair: two sessions run in turn each wait on the other's spinning
-    # thread pool (measured: the whole graph's p99 0.47 ms alone, 4.4 ms so), which a
-    # robot with one session does not see
+    # one loop per implementation, as a robot runs one: two sessions in turn each wait
+    # on the other's spinning thread pool (measured: the whole graph's p99 0.47 ms alone,
+    # 4.4 ms so), and tinyplaces between two runs of a session evicts its weights (its
+    # median 0.25-0.27 ms alone against 0.31-0.34 ms so); two alternate rounds each
     for key, ours, sess in (("proba", rec.predict_proba, plain),
                             ("novelty", rec.proba_and_novelty, whole)):
-        for x in tiny[:, None, :]:
-            t0 = time.perf_counter()
-            ours(x)
-            times[key][0].append(time.perf_counter() - t0)
-            t0 = time.perf_counter()
-            sess.run(None, {"tiny": x})
-            times[key][1].append(time.perf_counter() - t0)
+        for _ in range(2):
+            for k, run in enumerate((ours, lambda x, s=sess: s.run(None, {"tiny": x}))):
+                for x in tiny[:, None, :]:
+                    t0 = time.perf_counter()
+                    run(x)
+                    times[key][k].append(time.perf_counter() - t0)
     P, score, novel = whole.run(None, {"tiny": tiny})
     ref_P, ref_novel = rec.proba_and_novelty(tiny)
     ref_score = rec.novelty_score(tiny)

@@ -140,8 +140,9 @@ class _Graph:
         return out
 
     def sigmoid(self, z, hint=None):
-        """``1 / (1 + exp(-z))``, float32, to float32 rounding over the whole range (see
-        the module docstring: not ONNX Runtime's ``Sigmoid``)."""
+        """``1 / (1 + exp(-z))``, float32: within a few ulp from ``z`` = -88 up (below,
+        0 where SciPy's ``expit`` gives a subnormal); see the module docstring: not ONNX
+        Runtime's ``Sigmoid``."""
         e = self.op("Exp", [self.op("Neg", [z])])
         one = self.const(np.float32(1), "one", np.float32)
         return self.op("Reciprocal", [self.op("Add", [e, one])], hint)

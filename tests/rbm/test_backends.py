@@ -238,23 +238,78 @@ def test_bfloat16_on_a_cpu_without_its_instructions_warns(monkeypatch, caps, war
     (float32 never does)."""
     import warnings
 
+    from tinyplaces.rbm import _backend
+
     monkeypatch.setattr(torch.cpu, "get_capabilities", lambda: caps)
+    monkeypatch.setitem(_backend._warned, "bfloat16", False)
     with warnings.catch_warnings(record=True) as seen:
         warnings.simplefilter("always")
         get_backend("torch", np.float32, precision="bfloat16")
         get_backend("torch", np.float32)
+        get_backend("torch", np.float32, precision="bfloat16")   # once a process
     texts = [str(w.message) for w in seen]
     assert len(texts) == int(warns), texts
     if warns:
         assert "AVX512-BF16" in texts[0] and "'float32' is faster here" in texts[0]
 
 
-def test_the_bfloat16_warning_points_at_the_caller(monkeypatch):
-    """The warning names the line that fit the model, not the backend's."""
+def _bfloat16_fits():
+    """Fits that train in bfloat16 through every path a user takes: an RBM, a DBN, a
+    DBN in a Pipeline (through joblib's Memory) and a recognizer."""
+    from sklearn.linear_model import LogisticRegression
+    from sklearn.pipeline import make_pipeline
+
+    from tinyplaces import PlaceRecognizer
+
+    rng = np.random.default_rng(0)
+    X = rng.standard_normal((60, 6)).astype(np.float32)
+    y = np.repeat(["a", "b"], 30)
+    bf16 = {"backend": "torch", "training_precision": "bfloat16", "n_iter": 1,
+            "random_state": 0}
+    yield lambda: GaussianBernoulliRBM(3, **bf16).fit(X)
+    yield lambda: DBN(hidden_layer_sizes=(4, 3), **bf16).fit(X)
+    yield lambda: make_pipeline(DBN(hidden_layer_sizes=(4, 3), **bf16),
+                                LogisticRegression()).fit(X, y)
+    tiny = rng.random((60, 768)).astype(np.float32)
+    yield lambda: PlaceRecognizer(hidden_layer_sizes=(8, 4), n_iter=1, backend="torch",
+                                  dbn_params={"training_precision": "bfloat16"},
+                                  fine_tune=False, random_state=0).fit(tiny, y)
+
+
+@pytest.mark.parametrize("k", range(4))
+def test_the_bfloat16_warning_points_at_the_caller_once(monkeypatch, k):
+    """The warning names the line that fit the model, not the backend's, and comes once
+    (a recognizer's fit trains a dozen RBMs, each with its backend)."""
+    import warnings
+
+    from tinyplaces.rbm import _backend
+
     monkeypatch.setattr(torch.cpu, "get_capabilities",
                         lambda: {"architecture": "x86_64", "avx512_bf16": False})
-    X = np.random.default_rng(0).standard_normal((40, 6)).astype(np.float32)
-    with pytest.warns(UserWarning, match="bfloat16 instructions") as seen:
-        GaussianBernoulliRBM(3, n_iter=1, backend="torch", training_precision="bfloat16",
-                             random_state=0).fit(X)
-    assert seen[0].filename == __file__
+    monkeypatch.setitem(_backend._warned, "bfloat16", False)
+    fit = list(_bfloat16_fits())[k]
+    with warnings.catch_warnings(record=True) as seen:
+        warnings.simplefilter("always")
+        fit()
+    ours = [w for w in seen if "bfloat16 instructions" in str(w.message)]
+    assert len(ours) == 1 and ours[0].filename == __file__, [
+        (w.filename, w.lineno) for w in ours]
+
+
+@pytest.mark.parametrize("rows", [1, 2, 3, 4, 5])
+@pytest.mark.parametrize("order", ["C", "F"])
+def test_affine_of_a_few_rows_is_the_product(rows, order):
+    """Two or three rows go one matrix-vector product each: every row written, each
+    the float64 product to float32 rounding, whatever the layouts of W and out."""
+    rng = np.random.default_rng(rows)
+    be = NumpyBackend(np.float32)
+    W = rng.standard_normal((7, 300)).astype(np.float32)            # components_
+    x = rng.standard_normal((rows, 300)).astype(np.float32)
+    b = rng.standard_normal(7).astype(np.float32)
+    for w in (W.T, np.ascontiguousarray(W.T)):                      # a view and a copy
+        out = np.full((rows, 7), np.nan, np.float32, order=order)
+        got = be.affine(x, w, b, out)
+        assert got is out
+        exact = x.astype(np.float64) @ w.astype(np.float64) + b
+        scale = np.abs(x).astype(np.float64) @ np.abs(w).astype(np.float64) + np.abs(b)
+        assert np.all(np.abs(got - exact) <= 1e-6 * scale), (rows, order)

@@ -221,8 +221,11 @@ def test_bfloat16_training_on_a_cpu_without_its_instructions_warns(torch, monkey
     (two epochs, an AVX2 CPU); the warning names the caller's line."""
     import warnings
 
+    from tinyplaces.rbm import _backend
+
     monkeypatch.setattr(torch.cpu, "get_capabilities",
                         lambda: {"architecture": "x86_64", "avx512_bf16": bf16})
+    monkeypatch.setitem(_backend._warned, "bfloat16", False)
     X, y = stripes()
     with warnings.catch_warnings(record=True) as seen:
         warnings.simplefilter("always")

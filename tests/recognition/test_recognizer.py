@@ -276,3 +276,16 @@ def test_camera_frames_as_arrays_equal_their_files(tmp_path):
                                   rec.predict_proba([str(tmp_path / "frame.png")]))
     with pytest.raises(ValueError, match="list of image paths or a list of arrays, not both"):
         rec.predict_proba([frame, str(tmp_path / "frame.png")])
+
+
+@pytest.mark.parametrize("key,value", [("backend", "torch"), ("n_iter", 5),
+                                       ("batch_size", 10), ("random_state", 3)])
+def test_dbn_params_that_the_recognizer_sets_itself_are_refused_by_name(key, value):
+    """They were overridden without a word (a backend there then failed as "needs
+    backend='torch'; got 'numpy'"): the error names the key and the parameter to use,
+    before any frame is decoded."""
+    X = np.random.default_rng(0).random((20, 768)).astype(np.float32)
+    rec = PlaceRecognizer(hidden_layer_sizes=(8,), n_iter=1, dbn_params={key: value})
+    with pytest.raises(ValueError, match=rf"dbn_params sets '{key}'.*"
+                                         rf"PlaceRecognizer\({key}=\.\.\.\)"):
+        rec.fit(X, np.repeat(["a", "b"], 10))

@@ -23,6 +23,8 @@ __all__ = ["get_backend", "NumpyBackend", "TorchBackend"]
 
 # up to this many rows, a product goes row by row (NumpyBackend.affine)
 _ROWS_APART = 3
+# the warnings given once a process (a recognizer's fit trains a dozen RBMs)
+_warned = {"bfloat16": False}
 
 
 class NumpyBackend:
@@ -112,7 +114,7 @@ class NumpyBackend:
         and its rotated copy, coded for the novelty statistics) go one matrix-vector
         product each: OpenBLAS's GEMM of so few rows took 2-3x as long as that
         (``benchmarks/bench_predict.py``, DEVELOPERS.md)."""
-        if 2 <= x.shape[0] <= _ROWS_APART:
+        if x.ndim == 2 and 2 <= x.shape[0] <= _ROWS_APART:
             for row, out_row in zip(x, out, strict=True):
                 np.matmul(row, w, out=out_row)
         else:
@@ -333,14 +335,16 @@ def _signs(be, n, n_pos):
 
 def _callers_level():
     """The ``stacklevel`` that names, to the function calling this one, the first frame
-    outside tinyplaces and scikit-learn (whose ``fit`` wrapper sits between): the
-    user's line, however deep the backend was made."""
+    outside tinyplaces, scikit-learn and joblib (a ``fit`` wrapper, a Pipeline's
+    ``Memory`` call sit between): the user's line, however deep the backend was made
+    (in a worker thread, the thread's own first frame)."""
     import sys
 
-    inside = (os.path.dirname(os.path.dirname(__file__)) + os.sep, "sklearn" + os.sep)
+    package = os.path.dirname(os.path.dirname(__file__)) + os.sep
+    libraries = tuple(f"{os.sep}{name}{os.sep}" for name in ("sklearn", "joblib"))
     frame, level = sys._getframe(1), 1
-    while frame is not None and (frame.f_code.co_filename.startswith(inside[0])
-                                 or inside[1] in frame.f_code.co_filename):
+    while frame is not None and (frame.f_code.co_filename.startswith(package) or any(
+            lib in frame.f_code.co_filename for lib in libraries)):
         frame, level = frame.f_back, level + 1
     return level
 
@@ -362,11 +366,14 @@ def cpu_bfloat16_products(torch):
 
 
 def warn_if_emulated_bfloat16(torch, device):
-    """Warn, naming the user's line, where ``training_precision="bfloat16"`` trains on
-    a CPU that :func:`cpu_bfloat16_products` says lacks bfloat16 instructions: torch
-    emulates them there, far slower than float32 (measured on an AVX2 CPU: a CD-1 epoch
-    16x, two epochs of the CNN 13x and more)."""
-    if torch.device(device).type == "cpu" and cpu_bfloat16_products(torch) is False:
+    """Warn once a process, naming the user's line, where ``training_precision=
+    "bfloat16"`` trains on a CPU that :func:`cpu_bfloat16_products` says lacks bfloat16
+    instructions: torch emulates them there, far slower than float32 (measured on an
+    AVX2 CPU: a CD-1 epoch 16x, two epochs of the CNN 13x and more)."""
+    if _warned["bfloat16"] or torch.device(device).type != "cpu":
+        return
+    if cpu_bfloat16_products(torch) is False:
+        _warned["bfloat16"] = True      # once a process: a fit makes a backend per layer
         warnings.warn(
             "training_precision='bfloat16' on a CPU without bfloat16 instructions "
             "(AVX512-BF16 or AMX-BF16): torch emulates them, and training ran 13-16x "

@@ -530,9 +530,18 @@ class PlaceRecognizer(ClassifierMixin, TransformerMixin, BaseEstimator):
         sizes = tuple(int(h) for h in self.hidden_layer_sizes)
         kw = copy.deepcopy(default_dbn_params(len(sizes)) if self.dbn_params is None
                            else self.dbn_params)
-        kw.update(hidden_layer_sizes=sizes,
-                  n_iter=self.n_iter, batch_size=self.batch_size, backend=self.backend,
-                  random_state=self.random_state, verbose=self.verbose)
+        own = dict(hidden_layer_sizes=sizes, n_iter=self.n_iter, batch_size=self.batch_size,
+                   backend=self.backend, random_state=self.random_state,
+                   verbose=self.verbose)
+        # the recognizer sets these itself: one given in dbn_params too would be
+        # overridden without a word (a backend there then failed as "got 'numpy'")
+        clash = sorted(k for k in own if k in kw)
+        if clash:
+            raise InputError(f"dbn_params sets {', '.join(map(repr, clash))}, which "
+                             "PlaceRecognizer sets itself: give "
+                             f"{', '.join(f'PlaceRecognizer({k}=...)' for k in clash)} "
+                             "instead.")
+        kw.update(own)
         return DBN(**kw)
 
     def _make_head(self):
