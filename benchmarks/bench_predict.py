@@ -129,6 +129,31 @@ def onnx_latency(rec, paths):
             "max_abs_difference": float(np.abs(P - ref_P).max())}
 
 
+def robot_loop(rec, paths):
+    """The node's step, ``OnlineRecognizer.step`` on a frame's JPEG bytes (decode, the
+    model with novelty, the HMM filter, the decision), with each engine: tinyplaces,
+    and the model's ONNX graph in ONNX Runtime where it is installed. Two alternate
+    rounds of each over every frame; percentiles per engine."""
+    from tinyplaces.exceptions import InputError
+    from tinyplaces.recognition import OnlineRecognizer
+
+    frames = [Path(p).read_bytes() for p in paths]
+    engines = {"tinyplaces": OnlineRecognizer(rec)}
+    try:
+        engines["onnxruntime"] = OnlineRecognizer(rec, engine="onnxruntime")
+    except InputError:
+        pass                                              # no onnx / onnxruntime
+    times = {k: [] for k in engines}
+    for _ in range(2):
+        for k, online in engines.items():
+            online.reset()
+            for i, f in enumerate(frames):
+                t0 = time.perf_counter()
+                online.step(f, stamp=0.1 * i)
+                times[k].append(time.perf_counter() - t0)
+    return {k: percentiles(v) for k, v in times.items()}
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=1000)
@@ -208,6 +233,7 @@ def main():
             loop_nov.append(time.perf_counter() - t0)
 
         onnx = onnx_latency(rec, paths)
+        robot = robot_loop(rec, paths)
 
     n = len(paths)
     res = {
@@ -239,6 +265,7 @@ def main():
     }
     if onnx is not None:
         res["model_only_tiny_to_probabilities"] = onnx
+    res["robot_loop_online_step"] = robot
     t = res["tinyplaces"]
     print(f"batch: {t['batch_frames_per_s']:.0f} frames/s "
           f"(peer PIL resize {res['peer_pil_resize']['batch_frames_per_s']:.0f}; "
@@ -272,6 +299,10 @@ def main():
               f"{w['onnxruntime']['median_ms']:.3f} ms, p99 {w['onnxruntime']['p99_ms']:.3f} ms"
               f" (max |dscore| {w['max_abs_score_difference']:.1e}, "
               f"{w['novel_disagreements']} novel decisions differ)")
+    for k, r in robot.items():
+        print(f"robot loop, OnlineRecognizer.step on JPEG bytes (decode, novelty, filter), "
+              f"engine {k}: median {r['median_ms']:.3f} ms, p99 {r['p99_ms']:.3f} ms "
+              f"(target p99 < 2 ms: {'met' if r['p99_ms'] < 2 else 'NOT met'})")
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(res, indent=1) + "\n")

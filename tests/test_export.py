@@ -38,7 +38,9 @@ def _rooms_tiny(n_per_room=40, seed=0):
 # features' spread. With unit-variance whitening the top-layer features spread by ~0.1
 # and the two agree within 1e-6; with the paper's ZCA (epsilon 0.01, no rescaling) a
 # briefly trained DBN's top layer spreads by only ~3e-4 and the same rounding shows as
-# ~2e-5 in the probabilities (measured: 1.2e-5 to 2.3e-5).
+# ~2e-5 in the probabilities (measured: 1.2e-5 to 2.3e-5, with the head in float32;
+# since the twelfth session the head is float64, as in predict_proba, and these models
+# agree within 1e-5 here; the tolerance stays for other BLAS kernels).
 TOL = 1e-5
 TOL_ILL_CONDITIONED = 5e-5
 

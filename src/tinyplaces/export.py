@@ -7,8 +7,9 @@ The graph maps tiny images to room probabilities, exactly as
       -> ZCA whitening        (x - mean) @ Z.T             Sub, MatMul
       -> DBN, per layer       sigmoid(v @ (W / sigma).T + c)  MatMul, Add, Exp, ...
       (-> every layer's codes side by side, DBN(output="all")     Concat)
-      -> scaling + softmax    softmax(h @ A + b)           MatMul, Add, Softmax
+      -> scaling + softmax    softmax(h @ A + b), float64   Cast, MatMul, Add, Softmax
                                                            output "probabilities" (n, k)
+                                                           float32
 
 The logistic function is written out, ``1 / (1 + exp(-z))``: ONNX Runtime's float32
 ``Sigmoid`` is an approximation that gives 0 from ``z`` about -18 down (SciPy's
@@ -37,7 +38,10 @@ cut::
       -> output "novel"   (n,) bool        score > novelty_threshold (metadata too)
 
 The frame's own statistics, the orientation network and the detector run in float64 as
-they do in tinyplaces; the whitening and the DBN in float32, as they do there. Where
+they do in tinyplaces; the whitening and the DBN in float32 and the softmax head in
+float64, as they do there (a float32 head, before the twelfth session, differed from
+``predict_proba`` by up to 7e-4 on a briefly trained model: its folded scaling makes the
+logits sums of large terms that cancel). Where
 the novelty model's DBN is the classifier's (every DBN recognizer but a fine-tuned one),
 the graph codes each frame once for both.
 
@@ -95,8 +99,12 @@ def _layers(rec):
     A, b = rec._scaled_head(rec._head())
     temperature = float(getattr(rec, "temperature_", 1.0) or 1.0)   # calibration, if any
     layers.append((A / temperature, b / temperature, "Softmax"))
-    return [(np.ascontiguousarray(W, np.float32), np.ascontiguousarray(c, np.float32), act)
-            for W, c, act in layers]
+    # the head in float64, as predict_proba computes it (float32 codes times float64
+    # weights): the scaling folded into A makes its logits sums of large terms that
+    # cancel, which float32 rounds by up to 7e-4 in the probabilities (measured)
+    return [(np.ascontiguousarray(W, dt), np.ascontiguousarray(c, dt), act)
+            for W, c, act in layers
+            for dt in [np.float64 if act == "Softmax" else np.float32]]
 
 
 def _rbm_layers(dbn):
@@ -429,8 +437,8 @@ def to_onnx(rec, path=None, novelty=True):
             codes.append(x)
             weights.append((Wn, cn))
         else:
-            z = g.op("Add", [g.op("MatMul", [x, Wn]), cn], f"z{i}")
-            g.op("Softmax", [z], out="probabilities", axis=1)
+            z = g.op("Add", [g.op("MatMul", [g.op("Cast", [x], to=11), Wn]), cn], f"z{i}")
+            g.op("Cast", [g.op("Softmax", [z], axis=1)], out="probabilities", to=1)
     outputs = [helper.make_tensor_value_info("probabilities", TensorProto.FLOAT,
                                              ["n", len(rec.classes_)])]
     if with_novelty:

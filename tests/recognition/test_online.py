@@ -258,3 +258,47 @@ def test_a_frame_index_is_not_a_frame(run):
     model, _ = run
     with pytest.raises(InputError, match="takes encoded image bytes"):
         OnlineRecognizer(model).step(FrameIndex())
+
+
+@pytest.mark.parametrize("temporal", [True, False])
+def test_the_onnxruntime_engine_answers_as_tinyplaces(run, temporal):
+    """engine="onnxruntime": the model's ONNX graph computes each frame; the same
+    decisions over a run with blinded and covered frames in it, posteriors within
+    float32 rounding, a novel frame novel."""
+    pytest.importorskip("onnxruntime")
+    model, paths = run
+    frames = [open(p, "rb").read() for p in paths]
+    frames[20:20] = [np.full((120, 160, 3), 255, np.uint8), np.zeros((120, 160), np.uint8)]
+    ours = _step_all(OnlineRecognizer(model, temporal=temporal), frames)
+    ort = OnlineRecognizer(model, temporal=temporal, engine="onnxruntime")
+    got = _step_all(ort, frames)
+    assert [r.decision for r in got] == [r.decision for r in ours]
+    assert {"novel", "CR"} <= {r.decision for r in got}
+    # this briefly trained model, whitened without rescaling, is ill-conditioned: its
+    # float32 products' last bits show as up to 4.4e-5 in a frame's probabilities, and
+    # the filter carries them to 1.6e-4 over the run (measured; tinyplaces' own frame
+    # alone and in a batch differ as much, the tolerance of the test above)
+    np.testing.assert_allclose(np.stack([r.posterior for r in got]),
+                               np.stack([r.posterior for r in ours]), rtol=0, atol=2e-4)
+    assert [r.accepted for r in got] == [r.accepted for r in ours]
+    # without novelty the graph has no novel output, and nothing is novel
+    plain = _step_all(OnlineRecognizer(model, novelty=False, engine="onnxruntime"), frames)
+    assert "novel" not in {r.decision for r in plain}
+
+
+def test_engines_that_cannot_run(run, monkeypatch):
+    model, _ = run
+    with pytest.raises(InputError, match="engine must be 'tinyplaces' or 'onnxruntime'"):
+        OnlineRecognizer(model, engine="onnx")
+    import builtins
+
+    real_import = builtins.__import__
+
+    def no_onnxruntime(name, *args, **kwargs):
+        if name == "onnxruntime":
+            raise ImportError("No module named 'onnxruntime'")
+        return real_import(name, *args, **kwargs)
+
+    monkeypatch.setattr(builtins, "__import__", no_onnxruntime)
+    with pytest.raises(InputError, match=r"pip install 'tinyplaces\[onnx\]'"):
+        OnlineRecognizer(model, engine="onnxruntime")

@@ -100,10 +100,16 @@ def _offline(model, bag):
     return idx, model.predict(idx, temporal=True, novelty=True)
 
 
-def test_node_decisions_equal_predict_temporal_on_a_real_roscore(ros_env, run, tmp_path):
-    """Real roscore: every frame of a simulated run sent to the node, one at a time."""
+@pytest.mark.parametrize("engine", [None, "onnxruntime"])
+def test_node_decisions_equal_predict_temporal_on_a_real_roscore(ros_env, run, tmp_path,
+                                                                 engine):
+    """Real roscore: every frame of a simulated run sent to the node, one at a time
+    (computed by tinyplaces, or by the model's ONNX graph in ONNX Runtime)."""
+    if engine is not None:
+        pytest.importorskip("onnxruntime")
     model, model_path, bag = run
-    node = _node(ros_env, model_path, tmp_path / "stats.json")
+    node = _node(ros_env, model_path, tmp_path / "stats.json",
+                 *([] if engine is None else ["--engine", engine]))
     try:
         got = _drive(ros_env, tmp_path / "drive.json", node, "--bag", str(bag), "--lockstep",
                      "--timeout", "90")

@@ -27,6 +27,10 @@ def node(
     max_gap: Annotated[float | None, typer.Option(
         "--max-gap", help="Seconds between stamps that start a new run (default: "
                           "~max_gap, else none).")] = None,
+    engine: Annotated[str | None, typer.Option(
+        "--engine", help="tinyplaces, or onnxruntime: the model's ONNX graph computes each "
+                         "frame, 2.5-3x faster (needs tinyplaces[onnx]; default: ~engine, "
+                         "else tinyplaces).")] = None,
     name: Annotated[str, typer.Option("--name", help="The node's name.")] = "tinyplaces",
     stats: Annotated[Path | None, typer.Option(
         "--stats", help="Write frames received, processed, dropped and latencies as "
@@ -39,6 +43,9 @@ def node(
         raise InputError(f"--threshold must be in [0, 1]; got {threshold}.")
     if not model.is_file():
         raise InputError(f"No model at {model}: give a file saved by tinyplaces train.")
+    if engine is not None and engine not in ("tinyplaces", "onnxruntime"):
+        raise InputError(f"--engine must be tinyplaces or onnxruntime; got {engine!r}.")
     result = run_node(model, topic, compressed=compressed, threshold=threshold,
-                      temporal=temporal, max_gap=max_gap, name=name, stats_path=stats)
+                      temporal=temporal, max_gap=max_gap, engine=engine, name=name,
+                      stats_path=stats)
     typer.echo(json.dumps(result))

@@ -107,6 +107,16 @@ class OnlineRecognizer:
         (``model.is_novel``), which carry no evidence to the filter (it predicts over
         them without updating), as ``model.predict(frames, temporal=True,
         novelty=True)``. A model saved without a novelty model never says "novel".
+    engine : {"tinyplaces", "onnxruntime"}, default="tinyplaces"
+        What computes each frame's probabilities and novelty from its tiny image:
+        tinyplaces itself, or the model's ONNX graph (:func:`tinyplaces.export.to_onnx`,
+        built once here) in ONNX Runtime on one thread (``pip install
+        "tinyplaces[onnx]"``; a DBN model with the softmax head). The graph's
+        probabilities equal tinyplaces' to float32 rounding, as the model's conditioning
+        carries it (1e-6 to 5e-5 on the tests' models, as a frame alone and in a batch
+        differ in tinyplaces), and its novel frames are the same but for a score within
+        1e-4 of the cut; its model part of one frame ran 2.5-3x faster
+        (``benchmarks/bench_predict.py``). Decoding and the filter are the same.
 
     Attributes
     ----------
@@ -136,7 +146,8 @@ class OnlineRecognizer:
     ((2,), 'novel')
     """
 
-    def __init__(self, model, *, threshold=None, temporal=True, max_gap=None, novelty=True):
+    def __init__(self, model, *, threshold=None, temporal=True, max_gap=None, novelty=True,
+                 engine="tinyplaces"):
         from sklearn.utils.validation import check_is_fitted
 
         check_is_fitted(model, "classes_")
@@ -153,6 +164,16 @@ class OnlineRecognizer:
         self.novelty = bool(novelty) and hasattr(model, "novelty_")
         self.classes_ = np.asarray(model.classes_)
         self._hmm = copy.deepcopy(model.hmm_) if self.temporal else None
+        if engine not in ("tinyplaces", "onnxruntime"):
+            raise InputError(f"engine must be 'tinyplaces' or 'onnxruntime'; got {engine!r}.")
+        self.engine = engine
+        self._session = _onnx_session(model, self.novelty) if engine == "onnxruntime" \
+            else None
+        if self._session is not None:   # a model without a novelty model has no "novel"
+            names = {o.name for o in self._session.get_outputs()}
+            self._outputs = ["probabilities"] + (["novel"] if self.novelty
+                                                 and "novel" in names else [])
+            self.novelty = len(self._outputs) > 1
         self.reset()
 
     def reset(self):
@@ -167,6 +188,10 @@ class OnlineRecognizer:
         """The room probabilities (n_classes,) of the (1, 24, 32) tiny image and whether
         it is novel (False without novelty): ``model.proba_and_novelty``, which decodes,
         whitens and codes the frame once for both."""
+        if self._session is not None:
+            x = self.model.tiny_images(tiny).reshape(1, 768)         # float32 in [0, 1]
+            out = self._session.run(self._outputs, {"tiny": x})
+            return out[0][0].astype(np.float64), bool(len(out) > 1 and out[1][0])
         if not self.novelty:
             return self.model.predict_proba(tiny)[0], False
         P, novel = self.model.proba_and_novelty(tiny)
@@ -226,6 +251,25 @@ class OnlineRecognizer:
         error = (str(exc).rstrip(".") if isinstance(exc, InputError)   # decoded, too small
                  else f"cannot decode: {type(exc).__name__}: {_reason(exc)}")
         return Result(self.classes_.tolist(), None, "skipped", False, stamp, error=error)
+
+
+def _onnx_session(model, novelty):
+    """The model's ONNX graph in an ONNX Runtime session on one thread: a robot's other
+    processes share the cores, and a product split over two threads then waits for a
+    time slice (as :mod:`tinyplaces._threads` keeps OpenBLAS on one for a frame)."""
+    try:
+        import onnxruntime as ort
+
+        from tinyplaces.export import to_onnx
+    except ImportError as exc:
+        raise InputError("engine='onnxruntime' needs onnx and onnxruntime: pip install "
+                         "'tinyplaces[onnx]'") from exc
+    graph = to_onnx(model, novelty=novelty)          # an InputError for a CNN model
+    options = ort.SessionOptions()
+    options.intra_op_num_threads = 1
+    options.inter_op_num_threads = 1
+    return ort.InferenceSession(graph.SerializeToString(), options,
+                                providers=["CPUExecutionProvider"])
 
 
 class LatestFrame:

@@ -31,7 +31,9 @@ Parameters (ROS private parameters, e.g. ``_threshold:=0.7`` on the command line
 ``rosparam set /tinyplaces/threshold 0.7``; the command's options win over them):
 ``~threshold`` (default: the model's, 0.55), ``~temporal`` (default true: the HMM filter),
 ``~max_gap`` (seconds; a longer gap between stamps starts a new run; a stamp going back,
-as when a bag is played again, always does).
+as when a bag is played again, always does), ``~engine`` (``tinyplaces``, the default, or
+``onnxruntime``: the model's ONNX graph computes each frame, see
+:class:`~tinyplaces.recognition.online.OnlineRecognizer`).
 """
 
 import json
@@ -51,7 +53,7 @@ def _param(rospy, name, given, default):
 
 
 def run_node(model_path, topic, *, compressed=None, threshold=None, temporal=None,
-             max_gap=None, name="tinyplaces", argv=None, stats_path=None):
+             max_gap=None, engine=None, name="tinyplaces", argv=None, stats_path=None):
     """Run the node until ROS shuts it down (Ctrl-C, ``rosnode kill``); returns its stats.
 
     Parameters
@@ -63,7 +65,7 @@ def run_node(model_path, topic, *, compressed=None, threshold=None, temporal=Non
     compressed : bool, optional
         ``sensor_msgs/CompressedImage`` (True) or ``sensor_msgs/Image`` (False); None:
         compressed when the topic's name ends in ``/compressed``.
-    threshold, temporal, max_gap : optional
+    threshold, temporal, max_gap, engine : optional
         See the module notes; None reads the private parameters.
     name : str, default="tinyplaces"
         The node's name.
@@ -93,9 +95,10 @@ def run_node(model_path, topic, *, compressed=None, threshold=None, temporal=Non
     threshold = _param(rospy, "threshold", threshold, None)
     temporal = _param(rospy, "temporal", temporal, True)
     max_gap = _param(rospy, "max_gap", max_gap, None)
+    engine = _param(rospy, "engine", engine, "tinyplaces")
     try:
         recognizer = OnlineRecognizer(model, threshold=threshold, temporal=bool(temporal),
-                                      max_gap=max_gap)
+                                      max_gap=max_gap, engine=engine)
     except InputError:
         rospy.signal_shutdown("bad parameters")
         raise
