@@ -184,12 +184,15 @@ def _novelty_outputs(g, rec, whitening, whitened, coded):
     else:
         names, pre, codes = coded
 
+    sigma = getattr(first, "sigma_", None)
+    inv_sigma = None if sigma is None or (np.asarray(sigma) == 1).all() else g.const(
+        1 / np.asarray(sigma, f64), "nov_inv_sigma", f32)
+
     def free_energy(v, x):
         # sum_i ((v_i - b_i) / sigma_i)^2 / 2 - sum_j softplus(x_j), (n,) float32
         d = g.op("Sub", [v, g.const(first.intercept_visible_, "nov_b1", f32)])
-        sigma = getattr(first, "sigma_", None)
-        if sigma is not None and not (np.asarray(sigma) == 1).all():
-            d = g.op("Mul", [d, g.const(1 / np.asarray(sigma, f64), "nov_inv_sigma", f32)])
+        if inv_sigma is not None:
+            d = g.op("Mul", [d, inv_sigma])
         vis = g.op("Div", [g.op("ReduceSum", [g.op("Mul", [d, d]), axis1], keepdims=0),
                            g.const(np.float32(2), "two", f32)])
         hid = g.op("ReduceSum", [g.op("Softplus", [x]), axis1], keepdims=0)
@@ -204,19 +207,20 @@ def _novelty_outputs(g, rec, whitening, whitened, coded):
     F, F_r = free_energy(whitened, x), free_energy(whitened_r, x_r)
     columns = {"free_energy": F, "upside_down": g.op("Sub", [F, F_r])}
 
+    x64 = g.op("Cast", ["tiny"], to=11)             # the frames in float64, (n, 768)
     orientation = getattr(rec, "novelty_orientation_", None)
     if isinstance(orientation, np.ndarray):      # the linear read-out of older models
         d = g.op("Sub", [codes[0], h_r])
         columns["orientation"] = g.op("MatMul", [g.op("Cast", [d], to=11),
                                                  g.const(orientation, "orient_w", f64)])
     elif orientation is not None:
-        columns["orientation"] = _orientation(g, orientation, axis1)
+        columns["orientation"] = _orientation(g, orientation, x64, axis1)
 
     neighbours = getattr(rec, "novelty_neighbours_", None)
     if neighbours is not None:
         columns["neighbour"] = _neighbour(g, neighbours, codes[-1], axis1)
 
-    columns.update(_frame_statistics(g, axis1))
+    columns.update(_frame_statistics(g, x64, axis1))
     S = []
     for name in list(nv.STATISTICS)[:len(rec.novelty_.center_)]:
         col = columns.get(name)
@@ -233,8 +237,9 @@ def _novelty_outputs(g, rec, whitening, whitened, coded):
     _detector(g, rec.novelty_, S, axis1)
 
 
-def _orientation(g, mlp, axis1):
-    """:meth:`OrientationMLP.decision_function` of ``tiny``, (n,) float64."""
+def _orientation(g, mlp, x, axis1):
+    """:meth:`OrientationMLP.decision_function` of the frames ``x`` (float64), (n,)
+    float64."""
     from tinyplaces.recognition.novelty import _n_strips, _strip_index
 
     f64 = np.float64
@@ -243,7 +248,7 @@ def _orientation(g, mlp, axis1):
     WW = np.concatenate([W, W[:, ::-1]]).T                                 # (24 w, 2k)
     bb = np.r_[mlp.intercept_hidden_, mlp.intercept_hidden_]
     aa = np.r_[mlp.coef_output_, -mlp.coef_output_]
-    X = _standardised(g, axis1)                                           # (n, 768)
+    X = _standardised(g, x, axis1)                                        # (n, 768)
     if width < 32:
         J = _n_strips(width, stride)
         index = g.const(_strip_index(width, stride).ravel().astype(np.int64), "strips")
@@ -255,11 +260,11 @@ def _orientation(g, mlp, axis1):
     return g.op("ReduceSum", [s, axis1], keepdims=0) if width < 32 else s
 
 
-def _standardised(g, axis1):
-    """Each frame less its mean, over its standard deviation (floored), float64."""
+def _standardised(g, x, axis1):
+    """Each frame of ``x`` (float64) less its mean, over its standard deviation
+    (floored)."""
     from tinyplaces.recognition.novelty import _VAR_FLOOR
 
-    x = g.op("Cast", ["tiny"], to=11)
     n_px = g.const(np.float64(768), "n_px", np.float64)
     d = g.op("Sub", [x, g.op("Div", [g.op("ReduceSum", [x, axis1], keepdims=1), n_px])])
     var = g.op("Max", [g.op("Div", [g.op("ReduceSum", [g.op("Mul", [d, d]), axis1],
@@ -286,13 +291,13 @@ def _neighbour(g, neighbours, code, axis1):
     return g.op("Sqrt", [g.op("Cast", [gap], to=11)])
 
 
-def _frame_statistics(g, axis1):
-    """The frame's own statistics of ``tiny``: mean, contrast, roughness_x/y, upright,
-    clipped (float32), darkest; (n,) each, float64 but for clipped."""
+def _frame_statistics(g, x, axis1):
+    """The frame's own statistics of ``tiny`` (``x``: in float64): mean, contrast,
+    roughness_x/y, upright, clipped (float32), darkest; (n,) each, float64 but for
+    clipped."""
     from tinyplaces.recognition import novelty as nv
 
     f64 = np.float64
-    x = g.op("Cast", ["tiny"], to=11)                                 # (n, 768) float64
     n_px = g.const(np.float64(768), "n_px", f64)
     mean = g.op("Div", [g.op("ReduceSum", [x, axis1], keepdims=0), n_px])
     square_mean = g.op("Div", [g.op("ReduceSum", [g.op("Mul", [x, x]), axis1], keepdims=0),

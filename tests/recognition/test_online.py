@@ -271,7 +271,16 @@ def test_the_onnxruntime_engine_answers_as_tinyplaces(run, temporal):
     frames[20:20] = [np.full((120, 160, 3), 255, np.uint8), np.zeros((120, 160), np.uint8)]
     ours = _step_all(OnlineRecognizer(model, temporal=temporal), frames)
     ort = OnlineRecognizer(model, temporal=temporal, engine="onnxruntime")
+    session, calls = ort._session, []
+
+    class Spy:                                   # the graph computes every frame
+        def run(self, *args):
+            calls.append(1)
+            return session.run(*args)
+
+    ort._session = Spy()
     got = _step_all(ort, frames)
+    assert len(calls) == len(frames)
     assert [r.decision for r in got] == [r.decision for r in ours]
     assert {"novel", "CR"} <= {r.decision for r in got}
     # this briefly trained model, whitened without rescaling, is ill-conditioned: its

@@ -125,6 +125,7 @@ def test_node_decisions_equal_predict_temporal_on_a_real_roscore(ros_env, run, t
     assert np.allclose([row["probabilities"] for row in got["frames"]], P, atol=2e-4)
     stats = json.loads((tmp_path / "stats.json").read_text())
     assert stats["received"] == stats["processed"] == 560 and stats["dropped"] == 0, output
+    assert stats["engine"] == (engine or "tinyplaces"), output
     assert node.returncode == 0, output
 
 

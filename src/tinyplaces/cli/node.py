@@ -37,13 +37,14 @@ def node(
                         "JSON here on exit.")] = None,
 ):
     """Recognize the place of every camera frame live: publish ~place and ~posterior."""
+    from tinyplaces.recognition.online import ENGINES
     from tinyplaces.ros.node import run_node
 
     if threshold is not None and not 0 <= threshold <= 1:
         raise InputError(f"--threshold must be in [0, 1]; got {threshold}.")
     if not model.is_file():
         raise InputError(f"No model at {model}: give a file saved by tinyplaces train.")
-    if engine is not None and engine not in ("tinyplaces", "onnxruntime"):
+    if engine is not None and engine not in ENGINES:   # said before ROS is reached
         raise InputError(f"--engine must be tinyplaces or onnxruntime; got {engine!r}.")
     result = run_node(model, topic, compressed=compressed, threshold=threshold,
                       temporal=temporal, max_gap=max_gap, engine=engine, name=name,

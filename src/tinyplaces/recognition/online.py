@@ -30,7 +30,11 @@ import numpy as np
 from tinyplaces.exceptions import InputError
 from tinyplaces.recognition.decision import check_threshold, decide
 
-__all__ = ["FrameWorker", "LatestFrame", "OnlineRecognizer", "Result", "posterior_json"]
+__all__ = ["ENGINES", "FrameWorker", "LatestFrame", "OnlineRecognizer", "Result",
+           "posterior_json"]
+
+# what computes a frame's probabilities and novelty (OnlineRecognizer's engine)
+ENGINES = ("tinyplaces", "onnxruntime")
 
 
 class Result:
@@ -164,7 +168,7 @@ class OnlineRecognizer:
         self.novelty = bool(novelty) and hasattr(model, "novelty_")
         self.classes_ = np.asarray(model.classes_)
         self._hmm = copy.deepcopy(model.hmm_) if self.temporal else None
-        if engine not in ("tinyplaces", "onnxruntime"):
+        if engine not in ENGINES:
             raise InputError(f"engine must be 'tinyplaces' or 'onnxruntime'; got {engine!r}.")
         self.engine = engine
         self._session = _onnx_session(model, self.novelty) if engine == "onnxruntime" \
@@ -186,8 +190,9 @@ class OnlineRecognizer:
 
     def _proba_and_novel(self, tiny):
         """The room probabilities (n_classes,) of the (1, 24, 32) tiny image and whether
-        it is novel (False without novelty): ``model.proba_and_novelty``, which decodes,
-        whitens and codes the frame once for both."""
+        it is novel (False without novelty): the model's ONNX graph with the
+        ``onnxruntime`` engine, else ``model.proba_and_novelty``, which whitens and codes
+        the frame once for both."""
         if self._session is not None:
             x = self.model.tiny_images(tiny).reshape(1, 768)         # float32 in [0, 1]
             out = self._session.run(self._outputs, {"tiny": x})

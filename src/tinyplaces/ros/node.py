@@ -78,7 +78,8 @@ def run_node(model_path, topic, *, compressed=None, threshold=None, temporal=Non
     -------
     dict
         ``received``, ``processed``, ``dropped`` (frames replaced while waiting), and
-        ``latency_median_ms`` / ``latency_p99_ms`` (callback to published).
+        ``latency_median_ms`` / ``latency_p99_ms`` (callback to published), and the
+        ``engine`` that computed the frames.
     """
     rospy, sensor_msgs, std_msgs = import_rospy()
     from tinyplaces.tasks import load_recognizer
@@ -138,7 +139,7 @@ def run_node(model_path, topic, *, compressed=None, threshold=None, temporal=Non
         pass
     finally:
         worker.stop()
-        stats = worker.stats()
+        stats = {**worker.stats(), "engine": recognizer.engine}
         rospy.loginfo("tinyplaces: %s", json.dumps(stats))
         if stats_path is not None:
             with open(stats_path, "w", encoding="utf-8") as fh:
