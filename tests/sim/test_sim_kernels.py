@@ -158,18 +158,21 @@ def test_kernel_camera_equals_the_numpy_reference(cond, size):
 
 
 @needs_numba
-@pytest.mark.parametrize("shape", [(1, 1), (1, 5), (6, 1), (7, 9), (24, 32)])
+@pytest.mark.parametrize("shape", [(1, 1), (1, 5), (6, 1), (2, 3), (7, 9), (24, 32),
+                                   (240, 320)])
 def test_kernel_enlargement_is_pillows_bilinear_resize(shape):
     img = np.random.default_rng(0).integers(0, 256, (*shape, 3), dtype=np.uint8)
     out = np.empty((2 * shape[0], 2 * shape[1], 3), np.uint8)
     K.upsample2(img, out)
     ref = np.asarray(Image.fromarray(img).resize((2 * shape[1], 2 * shape[0]), Image.BILINEAR))
     np.testing.assert_array_equal(out, ref)
-    # into an RGBX buffer: the first three bytes of each pixel, the fourth untouched
+    # into an RGBX buffer: the first three bytes of each pixel, the fourth set to 0
     out4 = np.full((2 * shape[0], 2 * shape[1], 4), 7, np.uint8)
     K.upsample2(img, out4)
     np.testing.assert_array_equal(out4[..., :3], ref)
-    assert (out4[..., 3] == 7).all()
+    assert (out4[..., 3] == 0).all()
+    with pytest.raises(ValueError, match="3 or 4 bytes"):
+        K.upsample2(img, np.empty((2 * shape[0], 2 * shape[1], 5), np.uint8))
     # and the JPEG written through it is the one of Pillow's resize, whatever the
     # scratch buffer's fourth byte holds
     buf = BytesIO()

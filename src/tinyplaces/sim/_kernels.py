@@ -8,6 +8,8 @@ away. Imported lazily by :mod:`tinyplaces.sim.render` (importing numba takes a s
 two); compiled code is cached on disk (``cache=True``).
 """
 
+import sys
+
 import numpy as np
 from numba import njit
 
@@ -212,34 +214,77 @@ def develop(bank, idx, exposure, vignette, k, gain, luma_u, chroma_u, normal, ga
 
 
 
+# A pixel of the enlargement as one uint64 of four 16-bit lanes (R, G, B, 0), so that
+# one integer operation blends all three channels: a lane's 3 a + b + 2 is at most 1022,
+# so no lane carries into the next, and after the shift by 2 the bits that came down
+# from the lane above are masked off. The lanes' order in memory is the machine's.
+_LANE_SHIFT = (0, 16, 32) if sys.byteorder == "little" else (48, 32, 16)
+_TWOS = np.uint64(0x0002000200020002)
+_LOW_BYTES = np.uint64(0x00FF00FF00FF00FF)
+
+
+@njit(**_OPTS)
+def _blend(near, far, out):
+    """``out = (3 near + far + 2) >> 2`` element by element: a loop of one output,
+    which the compiler turns into vector instructions (two outputs a loop it does not)."""
+    for p in range(out.shape[0]):
+        out[p] = (near[p] * 3 + far[p] + 2) >> 2
+
+
+@njit(**_OPTS)
+def _widen(row, pad, q):
+    """The row (w, 3) uint8 enlarged 2x along its width into ``q`` (2w,) uint64 (a
+    pixel's channels in 16-bit lanes); ``pad`` (w + 2,) uint64 scratch, the row with its
+    edge pixels repeated."""
+    w = row.shape[0]
+    s0, s1, s2 = np.uint64(_LANE_SHIFT[0]), np.uint64(_LANE_SHIFT[1]), np.uint64(_LANE_SHIFT[2])
+    for j in range(w):
+        pad[j + 1] = ((np.uint64(row[j, 0]) << s0) | (np.uint64(row[j, 1]) << s1)
+                      | (np.uint64(row[j, 2]) << s2))
+    pad[0] = pad[1]
+    pad[w + 1] = pad[w]
+    two = np.uint64(2)
+    for j in range(w):
+        a = pad[j + 1] * np.uint64(3) + _TWOS
+        q[2 * j] = ((a + pad[j]) >> two) & _LOW_BYTES
+        q[2 * j + 1] = ((a + pad[j + 2]) >> two) & _LOW_BYTES
+
+
 @njit(**_OPTS)
 def upsample2(img, out):
-    """Bilinear 2x enlargement of ``img`` (h, w, 3) uint8 into ``out`` (2h, 2w, 3 or
-    more; channels past 3 left as they are), the bytes of Pillow's ``resize(BILINEAR)``:
-    rows first, then columns, each output pixel (3 * nearest + next nearest + 2) // 4 of
-    its two nearest source pixels, edges repeated."""
+    """Bilinear 2x enlargement of ``img`` (h, w, 3) uint8 into ``out`` (2h, 2w, 3) or an
+    RGBX buffer (2h, 2w, 4), whose fourth byte is set to 0: the bytes of Pillow's
+    ``resize(BILINEAR)``. Rows first, then columns, each output pixel
+    (3 * nearest + next nearest + 2) // 4 of its two nearest source pixels, edges
+    repeated. The widened rows are kept as 16-bit lanes, four a pixel, so that the
+    columns' pass is one vectorised blend of whole rows."""
     h, w = img.shape[0], img.shape[1]
-    rows = np.empty((3, 2 * w, 3), np.int32)  # the enlarged rows r - 1, r, r + 1 (ring)
-    for r in range(-1, h):
-        s = min(r + 1, h - 1)  # the next source row, enlarged into the ring
-        q = rows[(r + 1) % 3]
-        for j in range(w):
-            jl = max(j - 1, 0)
-            jr = min(j + 1, w - 1)
-            for ch in range(3):
-                a = np.int32(img[s, j, ch]) * 3
-                q[2 * j, ch] = (a + img[s, jl, ch] + 2) >> 2
-                q[2 * j + 1, ch] = (a + img[s, jr, ch] + 2) >> 2
-        if r < 0:
-            continue
-        cur = rows[r % 3]
-        up = rows[max(r - 1, 0) % 3]
-        dn = rows[(r + 1) % 3]
-        for j in range(2 * w):
-            for ch in range(3):
-                a = cur[j, ch] * 3
-                out[2 * r, j, ch] = (a + up[j, ch] + 2) >> 2
-                out[2 * r + 1, j, ch] = (a + dn[j, ch] + 2) >> 2
+    lanes = out.shape[2]
+    if lanes != 3 and lanes != 4:
+        raise ValueError("upsample2 writes 3 or 4 bytes a pixel")
+    n = 8 * w                                  # 16-bit lanes of an enlarged row
+    ring = np.zeros((3, 2 * w), np.uint64)     # the widened rows r - 1, r, r + 1
+    lane = ring.view(np.int16)                 # (3, n)
+    pad = np.zeros(w + 2, np.uint64)
+    if lanes == 4:
+        flat = out.reshape(2 * h, n)
+    else:
+        flat = np.empty((2, n), np.uint8)      # a row of RGBX, then its RGB copied out
+    _widen(img[0], pad, ring[0])
+    for r in range(h):
+        cur = lane[r % 3]
+        if r + 1 < h:
+            _widen(img[r + 1], pad, ring[(r + 1) % 3])
+        up = lane[(r - 1) % 3] if r > 0 else cur
+        dn = lane[(r + 1) % 3] if r + 1 < h else cur
+        k = 2 * r if lanes == 4 else 0
+        _blend(cur, up, flat[k])
+        _blend(cur, dn, flat[k + 1])
+        if lanes == 3:
+            for half in range(2):
+                for j in range(2 * w):
+                    for ch in range(3):
+                        out[2 * r + half, j, ch] = flat[half, 4 * j + ch]
 
 
 @njit(**_OPTS)

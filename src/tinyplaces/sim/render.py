@@ -489,7 +489,7 @@ def encode_jpeg(img, size, quality=82, *, buffer=None):
                 big.flags.c_contiguous):
             raise ValueError(f"buffer must be a C-contiguous (2h, 2w, 4) = {(2 * h, 2 * w, 4)} "
                              f"uint8 array; got {big.shape} {big.dtype}.")
-        K.upsample2(np.ascontiguousarray(img), big)   # the first 3 of 4 bytes a pixel
+        K.upsample2(np.ascontiguousarray(img), big)   # RGB and a 0 in each 4 bytes
         # Pillow keeps RGB as 4 bytes a pixel: an RGBX buffer is its image as it is (no
         # copy; the JPEG encoder reads R, G, B and skips X: the same bytes)
         im = Image.frombuffer("RGBX", tuple(size), big, "raw", "RGBX", 0, 1)
