@@ -170,7 +170,7 @@ def develop(bank, idx, exposure, vignette, k, gain, luma_u, chroma_u, normal, ga
     img = np.empty((w, 3), np.float32)
     cs = np.empty((w + 15, 3), np.float32)
     sig = np.empty(w, np.float32)
-    sig_c = np.empty((w + 1) // 2, np.float32)
+    crow = np.zeros(((w + 1) // 2, 3), np.float32)   # a row pair's colour noise
     kk = np.float32(k)
     c0 = np.float32(0.00004)
     c1 = np.float32(0.0006)
@@ -182,7 +182,7 @@ def develop(bank, idx, exposure, vignette, k, gain, luma_u, chroma_u, normal, ga
     for r in range(h):
         for j in range(w):
             g = exposure * vignette[r, j]
-            t = idx[r, j]
+            t = np.intp(idx[r, j])
             for ch in range(3):
                 img[j, ch] = bank[t, ch] * g
         if k >= 2:  # cumulative sums over the row padded with k copies of its first pixel
@@ -200,17 +200,21 @@ def develop(bank, idx, exposure, vignette, k, gain, luma_u, chroma_u, normal, ga
         for j in range(w):
             yv = min(max(img[j, 1], zero), one)
             sig[j] = np.sqrt(c0 + c1 * yv) * gain
-        if r % 2 == 0:  # the colour noise follows the sigma of the even rows and columns
-            for j in range(0, w, 2):
-                sig_c[j // 2] = c4 * sig[j]
+        # the colour noise follows the sigma of the even rows and columns; it is the same
+        # for the 2 x 2 pixels of a colour sample, so made once for a row pair
+        if chroma and r % 2 == 0:
+            for jj in range((w + 1) // 2):
+                s = c4 * sig[2 * jj]
+                for ch in range(3):
+                    crow[jj, ch] = normal[chroma_u[r // 2, jj, ch]] * s
         for j in range(w):
             ln = normal[luma_u[r, j]] * sig[j]
             for ch in range(3):
                 v = img[j, ch] + ln
                 if chroma:
-                    v += normal[chroma_u[r // 2, j // 2, ch]] * sig_c[j // 2]
+                    v += crow[j // 2, ch]
                 v = min(max(v, zero), one) * q12
-                out[r, j, ch] = gamma[np.int16(v)]
+                out[r, j, ch] = gamma[np.uint16(v)]   # 0..4095: no index wraps
 
 
 
