@@ -1,8 +1,11 @@
 """scan_tar / read_frame_bytes: what a tar holds besides whole members (cut off, links,
 an early end), and links to nothing."""
 
+import os
 import tarfile
+import threading
 
+import numpy as np
 import pytest
 from cold_tree import write_tar
 
@@ -63,3 +66,24 @@ def test_a_link_to_nothing_is_named_when_read(tmp_path):
     with pytest.raises(FileNotFoundError, match=r"gone.jpeg is a symbolic link to .*"
                                                 r"nowhere.jpeg, which does not exist"):
         read_frame_bytes(str(tmp_path / "gone.jpeg"))
+
+
+def test_a_file_is_read_whole_whatever_its_size_and_its_reads(tmp_path):
+    rng = np.random.default_rng(0)
+    for n in (0, 1, 4095, 42_000, 300_001):
+        path = tmp_path / f"f{n}.jpeg"
+        path.write_bytes(rng.bytes(n))
+        assert read_frame_bytes(path) == path.read_bytes()
+    # a pipe has no size and gives its bytes in short reads: read on to the end
+    if hasattr(os, "mkfifo"):
+        fifo = tmp_path / "pipe.jpeg"
+        os.mkfifo(fifo)
+        blob = rng.bytes(200_000)
+        writer = threading.Thread(target=fifo.write_bytes, args=(blob,))
+        writer.start()
+        assert read_frame_bytes(fifo) == blob
+        writer.join()
+    # a folder is named in the error, as open() names it
+    with pytest.raises(IsADirectoryError, match="Is a directory: .*sub"):
+        (tmp_path / "sub").mkdir()
+        read_frame_bytes(tmp_path / "sub")

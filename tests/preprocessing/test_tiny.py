@@ -120,6 +120,63 @@ def test_integer_block_means_equal_the_float_path():
     np.testing.assert_array_equal(_reduce_gray(g, box), ref)
 
 
+def test_frames_averaged_in_batches_equal_one_at_a_time(tmp_path):
+    """The block means of a chunk's frames are taken in batches (``_BlockBatch``): each
+    frame lands at its own position, equal to its tiny image alone, whatever the mix of
+    plans, the groups' flushes (by count and by bytes) and the frames that fail or take
+    the float path between them."""
+    from PIL import Image
+
+    from tinyplaces.preprocessing.tiny import (
+        _DEFERRED,
+        _BlockBatch,
+        _reduce_gray,
+        tiny_chunk,
+        tiny_image,
+    )
+
+    rng = np.random.default_rng(3)
+    frames, boxes = [], []
+    for k in range(40):
+        kx, ky = [(5, 5), (3, 3), (1, 1), (5, 5)][k % 4]
+        h, w = 24 * ky + k % 3, 32 * kx + k % 2
+        frames.append(rng.integers(0, 256, (h, w)).astype(np.uint8))
+        boxes.append((float(k % 2), float(k % 3), 32.0 * kx, 24.0 * ky))
+    frames.append(rng.integers(0, 256, (120, 161)).astype(np.uint8))
+    boxes.append((0.5, 0.0, 160.0, 120.0))                    # fractional: not batched
+    for size, max_bytes in ((64, 16 << 20), (3, 16 << 20), (64, 20_000)):
+        out = np.zeros((len(frames), 24, 32), np.uint8)
+        batch = _BlockBatch(out, size=size, max_bytes=max_bytes)
+        deferred = 0
+        for i, (g, box) in enumerate(zip(frames, boxes, strict=True)):
+            batch.position = i
+            tiny = _reduce_gray(g, box, batch)
+            if tiny is _DEFERRED:
+                deferred += 1
+            else:
+                out[i] = tiny
+        batch.flush()
+        assert deferred == 40
+        for i, (g, box) in enumerate(zip(frames, boxes, strict=True)):
+            np.testing.assert_array_equal(out[i], _reduce_gray(g, box), err_msg=f"{i}")
+    # through files: JPEGs of two sizes, a PNG, a broken file and a missing one between
+    items = []
+    for k in range(14):
+        size = [(640, 480), (320, 240), (800, 600)][k % 3]
+        path = tmp_path / f"{k}.{'png' if k == 5 else 'jpeg'}"
+        Image.fromarray(rng.integers(0, 256, (size[1], size[0], 3)).astype(np.uint8)).save(path)
+        items.append((str(path), ""))
+    (tmp_path / "broken.jpeg").write_bytes(b"\xff\xd8\xff not a jpeg")
+    items[3:3] = [(str(tmp_path / "broken.jpeg"), ""), (str(tmp_path / "missing.jpeg"), "")]
+    images, errors = tiny_chunk(items)
+    assert [i for i, _ in errors] == [3, 4]
+    for i, (path, _) in enumerate(items):
+        if i not in (3, 4):
+            np.testing.assert_array_equal(images[i], tiny_image(path), err_msg=path)
+        else:
+            assert (images[i] == 0).all()
+
+
 def test_jpeg_scale_keeps_cells_aligned():
     from tinyplaces.preprocessing.tiny import jpeg_scale
 

@@ -35,8 +35,8 @@ def _both_paths(monkeypatch, data):
     used = []
     real = tiny._decode_tiny_simplejpeg
 
-    def spy(d):
-        out = real(d)
+    def spy(d, batch=None):
+        out = real(d, batch)
         used.append(out is not None)
         return out
 

@@ -145,6 +145,29 @@ def is_bag_source(source):
     return os.path.splitext(source)[1].lower() in BAG_SUFFIXES or os.path.isdir(source)
 
 
+def _read_file(path):
+    """The whole file's bytes by system calls: its size, then one read of one byte more
+    (``open(path, "rb").read()`` goes through a buffered reader: 28 us against 16 us for
+    a 42 KB frame here, on every frame). A short read, or a file grown since its size was
+    taken, is read on to its end."""
+    fd = os.open(path, os.O_RDONLY | getattr(os, "O_BINARY", 0))
+    try:
+        size = os.fstat(fd).st_size
+        data = os.read(fd, size + 1)
+        if len(data) == size:
+            return data
+        parts = [data]
+        while chunk := os.read(fd, max(size, 1 << 16)):
+            parts.append(chunk)
+        return b"".join(parts)
+    except OSError as exc:   # a folder, an I/O error: named, as open() names it
+        if exc.filename is None:
+            raise type(exc)(exc.errno, exc.strerror, path) from None
+        raise
+    finally:
+        os.close(fd)
+
+
 def read_frame_bytes(source, member=""):
     """The bytes of a frame: the file ``source``, the member ``member`` of the tar
     ``source``, or the compressed image ``member`` of the bag ``source``. Raises
@@ -159,8 +182,7 @@ def read_frame_bytes(source, member=""):
         return data
     if not member:
         try:
-            with open(source, "rb") as fh:
-                return fh.read()
+            return _read_file(source)
         except FileNotFoundError:
             link = dangling_link(source)
             if link:

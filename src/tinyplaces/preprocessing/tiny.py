@@ -210,35 +210,92 @@ def gray_levels(im, name=None):
     return np.asarray(im)  # (h, w) uint8; decodes here
 
 
-def _reduce(im, box, name=None):
-    """A decoded image -> (24, 32) uint8: gray levels, area mean over ``box``, rounded."""
-    return _reduce_gray(gray_levels(im, name), box)
+def _reduce(im, box, name=None, batch=None):
+    """A decoded image -> (24, 32) uint8: gray levels, area mean over ``box``, rounded
+    (or :data:`_DEFERRED`: see :func:`_reduce_gray`)."""
+    return _reduce_gray(gray_levels(im, name), box, batch)
 
 
-def _reduce_gray(gray, box):
-    """Gray levels (h, w) -> (24, 32) uint8: area mean over ``box``, rounded.
+def _block_plan(shape, dtype, box):
+    """``(y0, x0, ky, kx)`` where the cells of ``box`` in 8-bit gray levels of ``shape``
+    are whole blocks of ky x kx pixels, an odd number n <= 255 of them (5 x 5 for a
+    640x480 JPEG decoded at 1/4), else None. Such cells are averaged exactly in integers,
+    ``(sum + n // 2) // n``: the float path's result (a mean of n levels, n odd, lies at
+    least 1/2n from a half, far beyond float32's error), and uint16 holds 255 n + n // 2."""
+    x0, y0, bw, bh = box
+    bw, bh = min(bw, shape[1] - x0), min(bh, shape[0] - y0)
+    kx, ky = bw / WIDTH, bh / HEIGHT
+    if (dtype == np.uint8 and all(v == int(v) for v in (x0, y0, kx, ky))
+            and int(kx * ky) % 2 == 1 and kx * ky <= 255):
+        return int(y0), int(x0), int(ky), int(kx)
+    return None
 
-    8-bit levels whose cells are whole blocks of an odd number of pixels (5x5 for a
-    640x480 JPEG decoded at 1/4) are averaged in integers, ``(sum + n // 2) // n``: the
-    same result as the float path (a mean of n levels, n odd, lies at least 1/2n from a
-    half, far beyond float32's error), at a third of its cost after a decode (measured
-    19 us against 56 us a frame, the decode itself 525 us).
-    """
+
+def _reduce_blocks(grays, plan):
+    """(n, h, w) uint8 gray levels -> (n, 24, 32) uint8, the rounded means of the blocks
+    of ``plan`` (:func:`_block_plan`). A cell's rows are added first, then its columns,
+    by strided additions of whole arrays (reductions over a short axis cost more)."""
+    y0, x0, ky, kx = plan
+    n = len(grays)
+    cells = grays[:, y0:y0 + HEIGHT * ky, x0:x0 + WIDTH * kx].reshape(n, HEIGHT, ky,
+                                                                     WIDTH * kx)
+    rows = cells[:, :, 0].astype(np.uint16)
+    for i in range(1, ky):
+        rows += cells[:, :, i]
+    rows = rows.reshape(n * HEIGHT * WIDTH, kx)
+    sums = rows[:, 0].copy()
+    for i in range(1, kx):
+        sums += rows[:, i]
+    sums += (kx * ky) // 2
+    sums //= kx * ky
+    return sums.astype(np.uint8).reshape(n, HEIGHT, WIDTH)
+
+
+_DEFERRED = object()
+"""What :func:`_reduce_gray` returns for a frame handed to a :class:`_BlockBatch`."""
+
+
+class _BlockBatch:
+    """The block means of many frames in one pass of whole arrays: a few NumPy calls a
+    frame cost about as much as the additions, 35-45 us a frame after its decode against
+    10-15 us in batches here (the decode itself ~520 us). ``add`` keeps the frame's
+    gray levels under its plan; ``flush`` writes the tiny images into ``out`` at the
+    positions given, a group at most ``size`` frames or ``max_bytes`` of gray levels
+    (the memory held stays bounded whatever the frames' size)."""
+
+    def __init__(self, out, size=64, max_bytes=16 << 20):
+        self.out, self.size, self.max_bytes, self.position = out, size, max_bytes, None
+        self._groups = {}
+
+    def add(self, gray, plan):
+        key = (gray.shape, plan)
+        positions, grays = self._groups.setdefault(key, ([], []))
+        positions.append(self.position)
+        grays.append(gray)
+        if len(grays) >= self.size or len(grays) * gray.nbytes >= self.max_bytes:
+            self._reduce(key)
+
+    def _reduce(self, key):
+        positions, grays = self._groups.pop(key)
+        self.out[positions] = _reduce_blocks(np.stack(grays), key[1])
+
+    def flush(self):
+        for key in list(self._groups):
+            self._reduce(key)
+
+
+def _reduce_gray(gray, box, batch=None):
+    """Gray levels (h, w) -> (24, 32) uint8: area mean over ``box``, rounded. Cells of
+    whole blocks (:func:`_block_plan`) are averaged in integers, by ``batch`` where one
+    is given (the frame is then added to it, and :data:`_DEFERRED` returned)."""
+    plan = _block_plan(gray.shape, gray.dtype, box)
+    if plan is not None:
+        if batch is not None:
+            batch.add(gray, plan)
+            return _DEFERRED
+        return _reduce_blocks(gray[None], plan)[0]
     x0, y0, bw, bh = box
     bw, bh = min(bw, gray.shape[1] - x0), min(bh, gray.shape[0] - y0)
-    kx, ky = bw / WIDTH, bh / HEIGHT
-    if (gray.dtype == np.uint8 and all(v == int(v) for v in (x0, y0, kx, ky))
-            and int(kx * ky) % 2 == 1 and kx * ky <= 255):
-        x0, y0, kx, ky = int(x0), int(y0), int(kx), int(ky)
-        cells = gray[y0:y0 + HEIGHT * ky, x0:x0 + WIDTH * kx]
-        # uint16 holds 255 n + n // 2 for n <= 255; (sum + n // 2) // n rounds the mean
-        # half up, and for an odd n no mean is a half
-        sums = cells.reshape(HEIGHT, ky, WIDTH * kx).sum(axis=1, dtype=np.uint16)
-        sums = sums.reshape(HEIGHT, WIDTH, kx).sum(axis=2, dtype=np.uint16)
-        n = kx * ky
-        sums += n // 2
-        sums //= n
-        return sums.astype(np.uint8)
     tiny = tiny_from_array(gray, (x0, y0, bw, bh))
     return np.clip(np.rint(tiny), 0, 255).astype(np.uint8)
 
@@ -275,10 +332,11 @@ def _simplejpeg_plan(w, h):
     return got, _scaled_box(box, s if got == want else w / got[0])
 
 
-def _decode_tiny_simplejpeg(data):
+def _decode_tiny_simplejpeg(data, batch=None):
     """JPEG bytes -> (24, 32) uint8 by simplejpeg's scaled luma decode at the scale
-    Pillow's draft mode would take, or None where Pillow must decode (not YCbCr or gray,
-    nothing to gain from scaling, any error)."""
+    Pillow's draft mode would take (:data:`_DEFERRED` with a ``batch``: see
+    :func:`_reduce_gray`), or None where Pillow must decode (not YCbCr or gray, nothing to
+    gain from scaling, any error)."""
     try:
         h, w, colorspace, _ = _simplejpeg.decode_jpeg_header(data)
         plan = _simplejpeg_plan(w, h) if colorspace in ("YCbCr", "Gray") else None
@@ -291,7 +349,7 @@ def _decode_tiny_simplejpeg(data):
         return None
     if gray.shape[:2] != (gh, gw):  # another scale than Pillow's: let Pillow decode
         return None
-    return _reduce_gray(gray[:, :, 0], box)
+    return _reduce_gray(gray[:, :, 0], box, batch)
 
 
 _ORIENTATION = 0x0112   # the EXIF tag
@@ -344,12 +402,13 @@ def _orientation(im):
     return v if isinstance(v, int) and 1 <= v <= 8 else 1
 
 
-def _decode_tiny(data, fast, name=None):
+def _decode_tiny(data, fast, name=None, batch=None):
     """bytes (or a decoded PIL image: a raw camera message) -> (24, 32) uint8: decode,
-    grayscale, turn as its EXIF Orientation says, crop 4:3, area average, round."""
+    grayscale, turn as its EXIF Orientation says, crop 4:3, area average, round. With a
+    :class:`_BlockBatch`, :data:`_DEFERRED` where the batch averages the frame."""
     if fast and _simplejpeg is not None and isinstance(data, (bytes, bytearray)) \
             and data[:3] == b"\xff\xd8\xff" and jpeg_orientation(data) == 1:
-        tiny = _decode_tiny_simplejpeg(data)
+        tiny = _decode_tiny_simplejpeg(data, batch)
         if tiny is not None:
             return tiny
     im = data if isinstance(data, Image.Image) else Image.open(io.BytesIO(data))
@@ -368,7 +427,7 @@ def _decode_tiny(data, fast, name=None):
             x0, y0, bw, bh = _scaled_box((x0, y0, bw, bh), s)
     if turn != 1:
         im = ImageOps.exif_transpose(im)
-    return _reduce(im, (x0, y0, bw, bh), name)
+    return _reduce(im, (x0, y0, bw, bh), name, batch)
 
 
 # channels of an (h, w, c) frame -> the Pillow mode its 8-bit file decodes to
@@ -479,16 +538,21 @@ def tiny_chunk(items, fast=True):
     """
     out = np.zeros((len(items), HEIGHT, WIDTH), dtype=np.uint8)
     errors = []
+    batch = _BlockBatch(out)
     for i, data, error in read_frames(items):  # a bag's frames come in the bag's order
         if error is None:
             try:
-                out[i] = _decode_tiny(data, fast)
+                batch.position = i
+                tiny = _decode_tiny(data, fast, batch=batch)
+                if tiny is not _DEFERRED:
+                    out[i] = tiny
                 continue
             except InputError as exc:   # decoded, but no frame to recognize: say why
                 error = str(exc).rstrip(".")
             except Exception as exc:  # noqa: BLE001 (see docstring)
                 error = f"cannot decode: {type(exc).__name__}: {_reason(exc)}"
         errors.append((i, error))
+    batch.flush()
     errors.sort()
     return out, errors
 
