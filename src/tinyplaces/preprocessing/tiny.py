@@ -538,11 +538,12 @@ def tiny_chunk(items, fast=True):
     """
     out = np.zeros((len(items), HEIGHT, WIDTH), dtype=np.uint8)
     errors = []
-    batch = _BlockBatch(out)
+    batch = _BlockBatch(out) if len(items) > 1 else None   # one frame: nothing to batch
     for i, data, error in read_frames(items):  # a bag's frames come in the bag's order
         if error is None:
             try:
-                batch.position = i
+                if batch is not None:
+                    batch.position = i
                 tiny = _decode_tiny(data, fast, batch=batch)
                 if tiny is not _DEFERRED:
                     out[i] = tiny
@@ -552,7 +553,8 @@ def tiny_chunk(items, fast=True):
             except Exception as exc:  # noqa: BLE001 (see docstring)
                 error = f"cannot decode: {type(exc).__name__}: {_reason(exc)}"
         errors.append((i, error))
-    batch.flush()
+    if batch is not None:
+        batch.flush()
     errors.sort()
     return out, errors
 
