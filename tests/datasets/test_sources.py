@@ -68,12 +68,25 @@ def test_a_link_to_nothing_is_named_when_read(tmp_path):
         read_frame_bytes(str(tmp_path / "gone.jpeg"))
 
 
-def test_a_file_is_read_whole_whatever_its_size_and_its_reads(tmp_path):
+def test_a_file_is_read_whole_whatever_its_size_and_its_reads(tmp_path, monkeypatch):
     rng = np.random.default_rng(0)
     for n in (0, 1, 4095, 42_000, 300_001):
         path = tmp_path / f"f{n}.jpeg"
         path.write_bytes(rng.bytes(n))
         assert read_frame_bytes(path) == path.read_bytes()
+    # short reads of a regular file (a network file system's) are read on to the end
+    real_read = os.read
+    monkeypatch.setattr(os, "read", lambda fd, n: real_read(fd, min(n, 7)))
+    assert read_frame_bytes(path) == path.read_bytes()
+    monkeypatch.undo()
+    # no file descriptor is left open, by a read or by a failure
+    if os.path.isdir("/proc/self/fd"):
+        before = len(os.listdir("/proc/self/fd"))
+        for _ in range(20):
+            read_frame_bytes(path)
+            with pytest.raises(IsADirectoryError):
+                read_frame_bytes(tmp_path)
+        assert len(os.listdir("/proc/self/fd")) == before
     # a pipe has no size and gives its bytes in short reads: read on to the end
     if hasattr(os, "mkfifo"):
         fifo = tmp_path / "pipe.jpeg"

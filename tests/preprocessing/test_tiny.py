@@ -120,13 +120,15 @@ def test_integer_block_means_equal_the_float_path():
     np.testing.assert_array_equal(_reduce_gray(g, box), ref)
 
 
-def test_frames_averaged_in_batches_equal_one_at_a_time(tmp_path):
+def test_frames_averaged_in_batches_equal_one_at_a_time(tmp_path, monkeypatch):
     """The block means of a chunk's frames are taken in batches (``_BlockBatch``): each
-    frame lands at its own position, equal to its tiny image alone, whatever the mix of
-    plans, the groups' flushes (by count and by bytes) and the frames that fail or take
-    the float path between them."""
+    frame lands at its own position, equal to the float area mean of its box, whatever
+    the mix of plans and shapes, the flushes (by count and by bytes: the memory held
+    stays under the bound) and the frames that fail or take the float path between
+    them; a reduction that fails is an error of each of its frames."""
     from PIL import Image
 
+    from tinyplaces.preprocessing import tiny as tiny_module
     from tinyplaces.preprocessing.tiny import (
         _DEFERRED,
         _BlockBatch,
@@ -142,23 +144,34 @@ def test_frames_averaged_in_batches_equal_one_at_a_time(tmp_path):
         h, w = 24 * ky + k % 3, 32 * kx + k % 2
         frames.append(rng.integers(0, 256, (h, w)).astype(np.uint8))
         boxes.append((float(k % 2), float(k % 3), 32.0 * kx, 24.0 * ky))
+    for h, w in ((120, 160), (125, 165), (121, 170)):          # one plan, three shapes
+        frames.append(rng.integers(0, 256, (h, w)).astype(np.uint8))
+        boxes.append((0.0, 0.0, 160.0, 120.0))
     frames.append(rng.integers(0, 256, (120, 161)).astype(np.uint8))
     boxes.append((0.5, 0.0, 160.0, 120.0))                    # fractional: not batched
-    for size, max_bytes in ((64, 16 << 20), (3, 16 << 20), (64, 20_000)):
+
+    def run(size, max_bytes):
         out = np.zeros((len(frames), 24, 32), np.uint8)
         batch = _BlockBatch(out, size=size, max_bytes=max_bytes)
-        deferred = 0
+        deferred, held = 0, 0
         for i, (g, box) in enumerate(zip(frames, boxes, strict=True)):
             batch.position = i
             tiny = _reduce_gray(g, box, batch)
+            held = max(held, batch._held)
             if tiny is _DEFERRED:
                 deferred += 1
             else:
                 out[i] = tiny
         batch.flush()
-        assert deferred == 40
+        return out, batch, deferred, held
+
+    for size, max_bytes in ((64, 16 << 20), (3, 16 << 20), (64, 50_000), (64, 1_000)):
+        out, batch, deferred, held = run(size, max_bytes)
+        assert deferred == 43 and batch.errors == [] and batch._held == 0
+        assert held < max(max_bytes, 24 * 5 * 32 * 5)        # at most one frame over
         for i, (g, box) in enumerate(zip(frames, boxes, strict=True)):
-            np.testing.assert_array_equal(out[i], _reduce_gray(g, box), err_msg=f"{i}")
+            ref = np.clip(np.rint(tiny_from_array(g, box)), 0, 255).astype(np.uint8)
+            np.testing.assert_array_equal(out[i], ref, err_msg=f"{i}")
     # through files: JPEGs of two sizes, a PNG, a broken file and a missing one between
     items = []
     for k in range(14):
@@ -175,6 +188,29 @@ def test_frames_averaged_in_batches_equal_one_at_a_time(tmp_path):
             np.testing.assert_array_equal(images[i], tiny_image(path), err_msg=path)
         else:
             assert (images[i] == 0).all()
+    # a reduction that fails (here: of more than one frame) leaves no frame unreported
+    real = tiny_module._reduce_blocks
+
+    def failing(cells, plan):
+        if len(cells) > 1:
+            raise MemoryError("no room for the batch")
+        return real(cells, plan)
+
+    monkeypatch.setattr(tiny_module, "_reduce_blocks", failing)
+    out, batch, deferred, _ = run(4, 16 << 20)
+    lost = sorted(i for i, _ in batch.errors)
+    assert lost and all("MemoryError: no room for the batch" in r for _, r in batch.errors)
+    assert all((out[i] == 0).all() for i in lost)
+    assert len(lost) + sum(out[i].any() for i in range(len(frames))) == len(frames)
+    images, errors = tiny_chunk(items)                     # and tiny_chunk says so
+    bad = {i for i, _ in errors}
+    assert len(bad) == len(errors) and {3, 4} < bad
+    monkeypatch.undo()
+    for i, (path, _) in enumerate(items):                  # the others are right
+        if i in bad:
+            assert (images[i] == 0).all()
+        else:
+            np.testing.assert_array_equal(images[i], tiny_image(path), err_msg=path)
 
 
 def test_jpeg_scale_keeps_cells_aligned():

@@ -173,6 +173,14 @@ def test_kernel_enlargement_is_pillows_bilinear_resize(shape):
     assert (out4[..., 3] == 0).all()
     with pytest.raises(ValueError, match="3 or 4 bytes"):
         K.upsample2(img, np.empty((2 * shape[0], 2 * shape[1], 5), np.uint8))
+    # an out of any strides: three of four bytes, every other row, the axes swapped
+    for view in (np.zeros((2 * shape[0], 2 * shape[1], 4), np.uint8)[..., :3],
+                 np.zeros((4 * shape[0], 2 * shape[1], 3), np.uint8)[::2],
+                 np.zeros((2 * shape[1], 2 * shape[0], 3), np.uint8).transpose(1, 0, 2)):
+        K.upsample2(img, view)
+        np.testing.assert_array_equal(view, ref)
+    K.upsample2(np.asfortranarray(img), out)                  # and an img of any strides
+    np.testing.assert_array_equal(out, ref)
     # and the JPEG written through it is the one of Pillow's resize, whatever the
     # scratch buffer's fourth byte holds
     buf = BytesIO()

@@ -156,9 +156,10 @@ def _read_file(path):
         data = os.read(fd, size + 1)
         if len(data) == size:
             return data
-        parts = [data]
-        while chunk := os.read(fd, max(size, 1 << 16)):
+        parts, got = [data], len(data)
+        while chunk := os.read(fd, max(size + 1 - got, 1 << 16)):   # what is left, at least
             parts.append(chunk)
+            got += len(chunk)
         return b"".join(parts)
     except OSError as exc:   # a folder, an I/O error: named, as open() names it
         if exc.filename is None:

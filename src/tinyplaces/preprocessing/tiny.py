@@ -258,28 +258,49 @@ _DEFERRED = object()
 class _BlockBatch:
     """The block means of many frames in one pass of whole arrays: a few NumPy calls a
     frame cost about as much as the additions, 35-45 us a frame after its decode against
-    10-15 us in batches here (the decode itself ~520 us). ``add`` keeps the frame's
-    gray levels under its plan; ``flush`` writes the tiny images into ``out`` at the
-    positions given, a group at most ``size`` frames or ``max_bytes`` of gray levels
-    (the memory held stays bounded whatever the frames' size)."""
+    10-15 us in batches here (the decode itself ~520 us).
+
+    :meth:`add` copies the frame's cells (only the box, not the whole decoded frame) into
+    the buffer of its block size; a buffer is reduced into ``out`` at the frames'
+    positions when it holds ``size`` frames, and every buffer when their cells pass
+    ``max_bytes`` together, so that the memory held is bounded whatever the frames'
+    sizes and their mix. A reduction that fails (memory) becomes an error of each of its
+    frames, in :attr:`errors`, never a frame left at zeros without a word."""
 
     def __init__(self, out, size=64, max_bytes=16 << 20):
         self.out, self.size, self.max_bytes, self.position = out, size, max_bytes, None
-        self._groups = {}
+        self.errors = []                 # (position, reason) of frames a reduction lost
+        self._groups = {}                # (ky, kx) -> (positions, buffer of cells)
+        self._held = 0                   # bytes of the cells waiting
 
     def add(self, gray, plan):
-        key = (gray.shape, plan)
-        positions, grays = self._groups.setdefault(key, ([], []))
+        y0, x0, ky, kx = plan
+        key = (ky, kx)
+        cells = gray[y0:y0 + HEIGHT * ky, x0:x0 + WIDTH * kx]
+        group = self._groups.get(key)
+        if group is None:
+            slots = max(1, min(self.size, self.max_bytes // cells.nbytes))
+            group = self._groups[key] = ([], np.empty((slots, *cells.shape), np.uint8))
+        positions, buffer = group
+        buffer[len(positions)] = cells
         positions.append(self.position)
-        grays.append(gray)
-        if len(grays) >= self.size or len(grays) * gray.nbytes >= self.max_bytes:
+        self._held += cells.nbytes
+        if len(positions) == len(buffer):
             self._reduce(key)
+        elif self._held >= self.max_bytes:
+            self.flush()
 
     def _reduce(self, key):
-        positions, grays = self._groups.pop(key)
-        self.out[positions] = _reduce_blocks(np.stack(grays), key[1])
+        positions, buffer = self._groups.pop(key)
+        self._held -= len(positions) * buffer[0].nbytes
+        try:
+            self.out[positions] = _reduce_blocks(buffer[:len(positions)], (0, 0, *key))
+        except Exception as exc:  # noqa: BLE001 (memory: each frame is told, none lost)
+            reason = f"cannot decode: {type(exc).__name__}: {exc}"
+            self.errors += [(i, reason) for i in positions]
 
     def flush(self):
+        """Reduce every frame waiting."""
         for key in list(self._groups):
             self._reduce(key)
 
@@ -555,6 +576,7 @@ def tiny_chunk(items, fast=True):
         errors.append((i, error))
     if batch is not None:
         batch.flush()
+        errors += batch.errors
     errors.sort()
     return out, errors
 

@@ -254,18 +254,35 @@ def _widen(row, pad, q):
         q[2 * j + 1] = ((a + pad[j + 2]) >> two) & _LOW_BYTES
 
 
-@njit(**_OPTS)
 def upsample2(img, out):
     """Bilinear 2x enlargement of ``img`` (h, w, 3) uint8 into ``out`` (2h, 2w, 3) or an
     RGBX buffer (2h, 2w, 4), whose fourth byte is set to 0: the bytes of Pillow's
     ``resize(BILINEAR)``. Rows first, then columns, each output pixel
     (3 * nearest + next nearest + 2) // 4 of its two nearest source pixels, edges
     repeated. The widened rows are kept as 16-bit lanes, four a pixel, so that the
-    columns' pass is one vectorised blend of whole rows."""
+    columns' pass is one vectorised blend of whole rows. ``out`` may have any strides
+    (one not C-contiguous is written through a contiguous copy)."""
+    h, w = img.shape[:2]
+    if img.ndim != 3 or img.shape[2] != 3 or img.dtype != np.uint8:
+        raise ValueError(f"upsample2 enlarges (h, w, 3) uint8 images; got {img.shape} "
+                         f"{img.dtype}.")
+    if out.ndim != 3 or out.shape[:2] != (2 * h, 2 * w) or out.shape[2] not in (3, 4) \
+            or out.dtype != np.uint8:
+        raise ValueError(f"upsample2 writes 3 or 4 bytes a pixel into (2h, 2w) = "
+                         f"{(2 * h, 2 * w)} uint8; got {out.shape} {out.dtype}.")
+    if out.flags.c_contiguous:
+        _upsample2(img, out)
+    else:
+        whole = np.empty(out.shape, np.uint8)
+        _upsample2(img, whole)
+        out[...] = whole
+
+
+@njit(**_OPTS)
+def _upsample2(img, out):
+    """:func:`upsample2` into a C-contiguous ``out``."""
     h, w = img.shape[0], img.shape[1]
     lanes = out.shape[2]
-    if lanes != 3 and lanes != 4:
-        raise ValueError("upsample2 writes 3 or 4 bytes a pixel")
     n = 8 * w                                  # 16-bit lanes of an enlarged row
     ring = np.zeros((3, 2 * w), np.uint64)     # the widened rows r - 1, r, r + 1
     lane = ring.view(np.int16)                 # (3, n)
