@@ -24,7 +24,8 @@ def reproduce(
     quick: Annotated[bool, typer.Option("--quick", help="Fewer DBN epochs and frames.")] = False,
     seed: Annotated[int, typer.Option("--seed", help="Random seed of everything.")] = 0,
     backend: Annotated[str, typer.Option(
-        "--backend", help="DBN backend: auto (torch if installed), numpy or torch.")] = "auto",
+        "--backend", help="DBN backend: auto (numpy on the CPU, torch for --device), "
+                     "numpy or torch.")] = "auto",
     device: Annotated[str, typer.Option(
         "--device", help="torch device of the DBN, e.g. cuda (torch backend).")] = "cpu",
     other: Annotated[Path | None, typer.Option(

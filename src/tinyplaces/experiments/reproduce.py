@@ -130,8 +130,10 @@ def reproduce(*, cold=None, folder=None, out="report", quick=False, random_state
         Fewer DBN epochs and frames (and a smaller simulated world).
     random_state : int, default=0
     backend : {"auto", "numpy", "torch"}, default="auto"
-        DBN backend; "auto" takes torch when it is installed (the same algorithm, about
-        twice as fast on CPU here), else NumPy.
+        DBN backend; "auto" takes NumPy on the CPU and torch for another ``device``. (It
+        took torch whenever installed until 2026-12-25; on this project's machines
+        NumPy has been as fast as torch's CPU build or faster since its backend was
+        tuned: the paper's DBN here 0.28-0.32 s an epoch against 0.43-0.78 s, 2 threads.)
     device : str, default="cpu"
         torch device of the DBN (e.g. ``"cuda"``); needs the torch backend.
     other : path or None
@@ -170,9 +172,7 @@ def reproduce(*, cold=None, folder=None, out="report", quick=False, random_state
         _check_other(other)
     mode = QUICK if quick else FULL
     if backend == "auto":
-        import importlib.util
-
-        backend = "torch" if importlib.util.find_spec("torch") is not None else "numpy"
+        backend = "numpy" if device == "cpu" else "torch"
     if device != "cpu" and backend != "torch":
         raise InputError(f"device {device!r} needs the torch backend; got {backend!r}.")
     t_start = time.perf_counter()
