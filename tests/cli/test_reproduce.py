@@ -192,3 +192,13 @@ def test_reproduce_errors_are_one_line(tmp_path):
     result = runner.invoke(app, ["reproduce", "--folder", str(tmp_path), "--cold",
                                  str(tmp_path)])
     assert result.exit_code == 1 and "not both" in result.output
+
+
+def test_auto_trains_the_dbns_on_numpy_on_the_cpu_and_on_torch_elsewhere():
+    from tinyplaces.experiments.reproduce import dbn_backend
+
+    assert dbn_backend("auto", "cpu") == "numpy"      # whether torch is installed or not
+    assert dbn_backend("auto", "cuda") == "torch"
+    assert dbn_backend("auto", "mps") == "torch"
+    assert dbn_backend("torch", "cpu") == "torch"
+    assert dbn_backend("numpy", "cpu") == "numpy"

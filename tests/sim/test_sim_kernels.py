@@ -181,6 +181,18 @@ def test_kernel_enlargement_is_pillows_bilinear_resize(shape):
         np.testing.assert_array_equal(view, ref)
     K.upsample2(np.asfortranarray(img), out)                  # and an img of any strides
     np.testing.assert_array_equal(out, ref)
+    # an img that is a view into out itself: read before it is overwritten
+    inside = np.zeros_like(out)
+    inside[:shape[0], :shape[1]] = img
+    K.upsample2(inside[:shape[0], :shape[1]], inside)
+    np.testing.assert_array_equal(inside, ref)
+    with pytest.raises(ValueError, match="read-only"):
+        frozen = np.zeros_like(out)
+        frozen.flags.writeable = False
+        K.upsample2(img, frozen)
+    with pytest.raises(ValueError, match=r"\(h, w, 3\) uint8"):
+        K.upsample2(img[0, 0], out)
+    K.upsample2(np.zeros((0, 10**6, 3), np.uint8), np.zeros((0, 2 * 10**6, 3), np.uint8))
     # and the JPEG written through it is the one of Pillow's resize, whatever the
     # scratch buffer's fourth byte holds
     buf = BytesIO()

@@ -107,6 +107,15 @@ def check_sources(cold=None, folder=None, out=None):
                                      f"of eval/); its {missing} is missing.")
 
 
+def dbn_backend(backend, device):
+    """The DBN backend ``reproduce`` trains on: ``backend``, or for ``"auto"`` NumPy on
+    the CPU and torch for another device (NumPy is as fast as torch's CPU build or faster
+    on this project's machines: see ``reproduce``'s ``backend``)."""
+    if backend == "auto":
+        return "numpy" if device == "cpu" else "torch"
+    return backend
+
+
 def reproduce(*, cold=None, folder=None, out="report", quick=False, random_state=0,
               backend="auto", device="cpu", cache=None, baselines=True, other=None,
               novelty=True, openset=True, recommended=True):
@@ -171,8 +180,7 @@ def reproduce(*, cold=None, folder=None, out="report", quick=False, random_state
     if other is not None and novelty:   # read (not decoded) now: a wrong one fails here
         _check_other(other)
     mode = QUICK if quick else FULL
-    if backend == "auto":
-        backend = "numpy" if device == "cpu" else "torch"
+    backend = dbn_backend(backend, device)
     if device != "cpu" and backend != "torch":
         raise InputError(f"device {device!r} needs the torch backend; got {backend!r}.")
     t_start = time.perf_counter()

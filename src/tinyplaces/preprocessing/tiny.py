@@ -279,7 +279,7 @@ class _BlockBatch:
         cells = gray[y0:y0 + HEIGHT * ky, x0:x0 + WIDTH * kx]
         group = self._groups.get(key)
         if group is None:
-            slots = max(1, min(self.size, self.max_bytes // cells.nbytes))
+            slots = max(1, min(self.size, len(self.out), self.max_bytes // cells.nbytes))
             group = self._groups[key] = ([], np.empty((slots, *cells.shape), np.uint8))
         positions, buffer = group
         buffer[len(positions)] = cells

@@ -262,14 +262,19 @@ def upsample2(img, out):
     repeated. The widened rows are kept as 16-bit lanes, four a pixel, so that the
     columns' pass is one vectorised blend of whole rows. ``out`` may have any strides
     (one not C-contiguous is written through a contiguous copy)."""
-    h, w = img.shape[:2]
     if img.ndim != 3 or img.shape[2] != 3 or img.dtype != np.uint8:
         raise ValueError(f"upsample2 enlarges (h, w, 3) uint8 images; got {img.shape} "
                          f"{img.dtype}.")
+    h, w = img.shape[:2]
     if out.ndim != 3 or out.shape[:2] != (2 * h, 2 * w) or out.shape[2] not in (3, 4) \
-            or out.dtype != np.uint8:
-        raise ValueError(f"upsample2 writes 3 or 4 bytes a pixel into (2h, 2w) = "
-                         f"{(2 * h, 2 * w)} uint8; got {out.shape} {out.dtype}.")
+            or out.dtype != np.uint8 or not out.flags.writeable:
+        raise ValueError(f"upsample2 writes 3 or 4 bytes a pixel into a writeable (2h, 2w) "
+                         f"= {(2 * h, 2 * w)} uint8 array; got {out.shape} {out.dtype}"
+                         f"{'' if out.flags.writeable else ', read-only'}.")
+    if h == 0 or w == 0:           # nothing to write (the kernel reads a first row)
+        return
+    if np.may_share_memory(img, out):   # rows are written before later ones are read
+        img = img.copy()
     if out.flags.c_contiguous:
         _upsample2(img, out)
     else:
