@@ -297,7 +297,7 @@ def test_the_onnxruntime_engine_answers_as_tinyplaces(run, temporal):
 
 def test_engines_that_cannot_run(run, monkeypatch):
     model, _ = run
-    with pytest.raises(InputError, match="engine must be 'tinyplaces' or 'onnxruntime'"):
+    with pytest.raises(InputError, match="engine must be one of 'tinyplaces', 'onnxruntime'"):
         OnlineRecognizer(model, engine="onnx")
     import builtins
 

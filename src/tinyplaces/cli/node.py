@@ -45,7 +45,7 @@ def node(
     if not model.is_file():
         raise InputError(f"No model at {model}: give a file saved by tinyplaces train.")
     if engine is not None and engine not in ENGINES:   # said before ROS is reached
-        raise InputError(f"--engine must be tinyplaces or onnxruntime; got {engine!r}.")
+        raise InputError(f"--engine must be {' or '.join(ENGINES)}; got {engine!r}.")
     result = run_node(model, topic, compressed=compressed, threshold=threshold,
                       temporal=temporal, max_gap=max_gap, engine=engine, name=name,
                       stats_path=stats)

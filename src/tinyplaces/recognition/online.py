@@ -169,7 +169,8 @@ class OnlineRecognizer:
         self.classes_ = np.asarray(model.classes_)
         self._hmm = copy.deepcopy(model.hmm_) if self.temporal else None
         if engine not in ENGINES:
-            raise InputError(f"engine must be 'tinyplaces' or 'onnxruntime'; got {engine!r}.")
+            raise InputError(f"engine must be one of {', '.join(map(repr, ENGINES))}; got "
+                             f"{engine!r}.")
         self.engine = engine
         self._session = _onnx_session(model, self.novelty) if engine == "onnxruntime" \
             else None

@@ -217,7 +217,6 @@ def develop(bank, idx, exposure, vignette, k, gain, luma_u, chroma_u, normal, ga
                 out[r, j, ch] = gamma[np.uint16(v)]   # 0..4095: no index wraps
 
 
-
 # A pixel of the enlargement as one uint64 of four 16-bit lanes (R, G, B, 0), so that
 # one integer operation blends all three channels: a lane's 3 a + b + 2 is at most 1022,
 # so no lane carries into the next, and after the shift by 2 the bits that came down
