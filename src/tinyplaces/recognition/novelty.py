@@ -133,6 +133,9 @@ STATISTICS = {
     "darkest": "low",
 }
 
+# Each statistic's column in the matrix of novelty_statistics
+_COLUMN = {name: k for k, name in enumerate(STATISTICS)}
+
 # The statistics of models learned from the training frames' content, whose z are summed
 # to rank the frames under the cut (NoveltyDetector(below_cut="models")); the others are
 # the frame's own image statistics, for the camera's faults. Chosen on the development
@@ -317,7 +320,7 @@ class CodeNeighbours(BaseEstimator):
 def _standardised(flat):
     """Each frame less its mean, over its standard deviation (floored), (n, 768)."""
     x = np.asarray(flat, dtype=np.float64)
-    d = x - x.mean(axis=1, keepdims=True)
+    d = x - x.sum(axis=1, keepdims=True) / x.shape[1]      # np.mean costs 2x this
     # the variance as one product (np.var makes five passes; this is on every frame)
     var = np.maximum(np.einsum("ni,ni->n", d, d) / x.shape[1], _VAR_FLOOR)
     d /= np.sqrt(var)[:, None]
@@ -519,6 +522,19 @@ class OrientationMLP(BaseEstimator):
         pair {t, rot t}; shape (n,)."""
         check_fitted(self, "coef_output_")
         flat = np.asarray(tiny, dtype=np.float32).reshape(-1, 768)
+        WW, bb, aa, width, stride = self._scoring()
+        X = _standardised(flat)
+        if width == 32:
+            return np.tanh(X @ WW + bb) @ aa
+        # each strip's score, then their sum frame by frame: (n J,) -> (n,)
+        H = np.tanh(_strips(X, width, stride) @ WW + bb)             # (n J, 2k)
+        return (H @ aa).reshape(len(flat), _n_strips(width, stride)).sum(axis=1)
+
+    def _scoring(self):
+        """``(WW, bb, aa, width, stride)``: the hidden layer's weights of the strips and of
+        their rotated copies side by side, ``[W; rot W]^T`` (24 width, 2k), their biases,
+        the read-out ``[a, -a]``, and the strips' width and stride; made once for the
+        fitted arrays and kept."""
         # W x_j' = (W rotated) x_j: one product with both, computed once for these weights
         # and kept
         weights = (self.coef_hidden_, self.intercept_hidden_, self.coef_output_)
@@ -537,13 +553,7 @@ class OrientationMLP(BaseEstimator):
                                   np.r_[self.intercept_hidden_, self.intercept_hidden_],
                                   np.r_[self.coef_output_, -self.coef_output_],
                                   width, stride)
-        _, WW, bb, aa, width, stride = cache
-        X = _standardised(flat)
-        if width == 32:
-            return np.tanh(X @ WW + bb) @ aa
-        # each strip's score, then their sum frame by frame: (n J,) -> (n,)
-        H = np.tanh(_strips(X, width, stride) @ WW + bb)             # (n J, 2k)
-        return (H @ aa).reshape(len(flat), _n_strips(width, stride)).sum(axis=1)
+        return cache[1:]
 
 
 def _n_strips(width, stride):
@@ -607,18 +617,38 @@ def _statistics_and_codes(tiny, whiten, dbn, whitened=None, orientation=None,
     """:func:`novelty_statistics`, and the DBN's :func:`layer_codes` of the frames, which
     the classifier reads when the novelty model's DBN is its own."""
     flat = np.asarray(tiny, dtype=np.float32).reshape(-1, 768)            # (n, 768)
-    n = len(flat)
     D, F, H1 = _orientation_pairs(flat, whiten, dbn, whitened)
     codes = layer_codes(dbn, H1)
-    near = np.zeros(n) if neighbours is None else neighbours.distance(codes[-1])
-    f1, upside = F[:n], F[:n] - F[n:]
+    return _statistics_matrix(flat, F, D, codes[-1], orientation, neighbours), codes
+
+
+def _statistics_matrix(flat, F, D, top, orientation=None, neighbours=None):
+    """The statistics of :data:`STATISTICS` (n, 11) from what the DBN says of the frames
+    ``flat`` (n, 768) float32: the first RBM's free energies ``F`` (2n,) of the frames
+    followed by their rotated copies', ``D = h(v) - h(v')`` (n, n_hidden; read only by an
+    ``orientation`` array) and the top layer's codes ``top`` (n, n_top); see
+    :func:`novelty_statistics` for ``orientation`` and ``neighbours``. The recognizer's
+    one-frame path has the same formulas for one frame (``tinyplaces.recognition._frame.
+    _statistics``; a change here is one there too, which its tests check)."""
+    n = len(flat)
+    S = np.empty((n, len(STATISTICS)))
+    S[:, _COLUMN["free_energy"]] = F[:n]
+    S[:, _COLUMN["upside_down"]] = F[:n] - F[n:]
     if orientation is None:
-        orient = np.zeros(n)
+        S[:, _COLUMN["orientation"]] = 0
     elif isinstance(orientation, np.ndarray):
-        orient = D.astype(np.float64) @ orientation
+        S[:, _COLUMN["orientation"]] = D.astype(np.float64) @ orientation
     else:
-        orient = orientation.decision_function(flat)
-    # the frame's own statistics, in few calls (a robot classifies one frame at a time)
+        S[:, _COLUMN["orientation"]] = orientation.decision_function(flat)
+    S[:, _COLUMN["neighbour"]] = 0 if neighbours is None else neighbours.distance(top)
+    _frame_statistics(flat, S)
+    return S
+
+
+def _frame_statistics(flat, S):
+    """The frame's own statistics of ``flat`` (n, 768) float32 into their columns of
+    ``S`` (n, 11): mean, contrast, roughness_x/y, upright, clipped, darkest."""
+    n = len(flat)
     x = flat.astype(np.float64)
     mean = x.sum(axis=1) / 768
     var = np.maximum(np.einsum("ni,ni->n", x, x) / 768 - mean**2, _VAR_FLOOR)
@@ -627,16 +657,15 @@ def _statistics_and_codes(tiny, whiten, dbn, whitened=None, orientation=None,
     def detail(d):  # mean squared difference, floored
         return np.einsum("nij,nij->n", d, d) / (d.shape[1] * d.shape[2]) + _DETAIL_FLOOR
 
-    rough_x = np.log(detail(T[:, :, 1:] - T[:, :, :-1]) / detail(T[:, :, 2:] - T[:, :, :-2]))
-    rough_y = np.log(detail(T[:, 1:] - T[:, :-1]) / detail(T[:, 2:] - T[:, :-2]))
-    upright = (x @ _TOP_MINUS_BOTTOM) / np.sqrt(var)
-    clipped = np.count_nonzero(flat >= _CLIPPED, axis=1) / 768
-    darkest = x.min(axis=1)
-    S = np.empty((n, len(STATISTICS)))
-    for k, column in enumerate((f1, upside, mean, 0.5 * np.log(var), rough_x, rough_y,
-                                upright, orient, near, clipped, darkest)):
-        S[:, k] = column
-    return S, codes
+    S[:, _COLUMN["mean"]] = mean
+    S[:, _COLUMN["contrast"]] = 0.5 * np.log(var)
+    rough_x = detail(T[:, :, 1:] - T[:, :, :-1]) / detail(T[:, :, 2:] - T[:, :, :-2])
+    rough_y = detail(T[:, 1:] - T[:, :-1]) / detail(T[:, 2:] - T[:, :-2])
+    S[:, _COLUMN["roughness_x"]] = np.log(rough_x)
+    S[:, _COLUMN["roughness_y"]] = np.log(rough_y)
+    S[:, _COLUMN["upright"]] = (x @ _TOP_MINUS_BOTTOM) / np.sqrt(var)
+    S[:, _COLUMN["clipped"]] = (flat >= _CLIPPED).sum(axis=1) / 768   # count_nonzero: 2x
+    S[:, _COLUMN["darkest"]] = x.min(axis=1)
 
 
 class NoveltyDetector(BaseEstimator):
@@ -806,10 +835,21 @@ class NoveltyDetector(BaseEstimator):
         models = [k for k in used if names[k] in MODEL_STATISTICS]
         return models or used
 
+    def _ranked(self):
+        """:meth:`_ranking_columns` as an index array, found once for the arrays and the
+        ``below_cut_`` it depends on (a robot's every frame would find it again: 10 us)."""
+        key = (self.below_cut_, len(self.center_), self.statistic_names_, self.scale_high_,
+               self.scale_low_)
+        kept = getattr(self, "_ranked_kept", None)
+        if kept is None or any(a is not b for a, b in zip(kept[0], key, strict=True)):
+            kept = self._ranked_kept = (key, np.asarray(self._ranking_columns(),
+                                                        dtype=np.intp))
+        return kept[1]
+
     def _total(self, Z):
         """``t``: the sum of the ``z`` (n, n_statistics) that rank the frames under the
         cut; (n,)."""
-        return Z[:, self._ranking_columns()].sum(axis=1)
+        return Z[:, self._ranked()].sum(axis=1)
 
     def score_samples(self, S):
         """Novelty score of each frame (higher: less like the training frames; above

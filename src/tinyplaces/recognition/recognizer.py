@@ -49,6 +49,7 @@ from tinyplaces._validation import (
     validate_parameter_constraints,
 )
 from tinyplaces.exceptions import InputError
+from tinyplaces.recognition._frame import frame_plan
 from tinyplaces.recognition.calibration import (
     block_folds,
     fit_with_temperature,
@@ -902,7 +903,13 @@ class PlaceRecognizer(ClassifierMixin, TransformerMixin, BaseEstimator):
 
     def _tiny(self, X):
         check_fitted(self, "pipeline_")
-        return self._step("tiny").transform(X)   # (n, 768) float32
+        step = self._step("tiny")
+        if isinstance(X, np.ndarray) and X.dtype == np.uint8 and X.shape[1:] == (24, 32):
+            # tiny images as a camera's loop makes them (OnlineRecognizer.step): what
+            # TinyImages.transform makes of them, without its 30 us of dispatch a frame
+            step.skipped_ = []
+            return X.reshape(len(X), 768).astype(np.float32) / np.float32(255)
+        return step.transform(X)   # (n, 768) float32
 
     def _proba(self, T, W=None, codes=None):
         """Probabilities of tiny images ``T`` (n, 768), and their whitened frames ``W``
@@ -917,6 +924,12 @@ class PlaceRecognizer(ClassifierMixin, TransformerMixin, BaseEstimator):
             H = W
             for _, step in self.pipeline_.steps[2:-2]:            # the DBN, if any
                 H = step._codes(H)   # (n, d); W is ours, float32, so no validation
+        return self._softmax(H), W
+
+    def _softmax(self, H):
+        """The softmax head's probabilities of the features ``H`` (n, d): the DBN's codes,
+        or the whitened frames without one; the scaling folded into the head's weights,
+        the temperature applied. (n, n_classes)"""
         A, b = self._scaled_head(self._head())
         z = H @ A + b                                             # (n, n_classes) logits
         if z.shape[1] == 1:  # two rooms: one logit z; softmax([0, z]) = [1 - p, p]
@@ -926,7 +939,7 @@ class PlaceRecognizer(ClassifierMixin, TransformerMixin, BaseEstimator):
         z -= z.max(axis=1, keepdims=True)
         np.exp(z, out=z)
         z /= z.sum(axis=1, keepdims=True)
-        return z, W
+        return z
 
     # -- novelty ------------------------------------------------------------------------
 
@@ -1110,7 +1123,8 @@ class PlaceRecognizer(ClassifierMixin, TransformerMixin, BaseEstimator):
                 self.predict_proba(X)                      # raises, saying why
             T = self._tiny(X)
             with few_frames(len(T)):
-                return self._proba(T)[0], None
+                plan = frame_plan(self) if len(T) == 1 else None
+                return plan(self, T, False) if plan is not None else (self._proba(T)[0], None)
         P, score = self._proba_and_scores(X)
         return P, score > self.novelty_threshold_
 
@@ -1122,6 +1136,9 @@ class PlaceRecognizer(ClassifierMixin, TransformerMixin, BaseEstimator):
         T = self._tiny(X)
         check_fitted(self, "novelty_")
         with few_frames(len(T)):
+            plan = frame_plan(self) if len(T) == 1 else None
+            if plan is not None:      # one frame: the parameters kept (recognition._frame)
+                return plan(self, T, True)
             if self._novelty_shares_dbn():
                 # the classifier's whitening and DBN are the novelty model's: the frames are
                 # whitened and coded once for both
