@@ -1,5 +1,5 @@
-"""The one-frame path (tinyplaces.recognition._frame): the general path's probabilities
-to the bit and its novelty scores to 1e-12, for every kind of DBN recognizer and frame,
+"""The one-frame path (tinyplaces.recognition._frame): the general path's probabilities,
+statistics and novelty scores to the bit, for every kind of DBN recognizer and frame,
 and made again when a part changes."""
 
 import copy
@@ -35,8 +35,11 @@ def probe_frames(X):
     rng = np.random.default_rng(1)
     half = X[1].copy()
     half[:, :16] = 0
+    # a bright wall with a level of sensor noise: its variance is the difference of two
+    # close sums, where sums added in another order differ (1e-10, found in review)
+    wall = (230 + rng.integers(-1, 2, (24, 32))) / 255
     faults = [np.zeros((24, 32)), np.ones((24, 32)), np.full((24, 32), 0.45),
-              rng.random((24, 32)), X[2][::-1, ::-1], half, np.clip(3 * X[3], 0, 1)]
+              rng.random((24, 32)), X[2][::-1, ::-1], half, np.clip(3 * X[3], 0, 1), wall]
     return np.concatenate([X[::17], np.stack(faults)]).astype(np.float32)
 
 
@@ -52,10 +55,8 @@ def general(rec, frame, novelty):
 
 
 def assert_same_as_general(rec, frames):
-    """Each frame's probabilities by the plan equal the general path's to the bit, its
-    score to 1e-12 (the frame's statistics are sums over a vector there, over a matrix's
-    row here: other orders, 1e-14 apart); both the batch's to float32 rounding (other
-    BLAS kernels)."""
+    """Each frame's probabilities, statistics and score by the plan equal the general
+    path's to the bit; the batch's to float32 rounding (other BLAS kernels)."""
     assert frame_plan(rec) is not None
     P_all, s_all = rec._proba_and_scores(frames)
     for k, frame in enumerate(frames):
@@ -63,14 +64,13 @@ def assert_same_as_general(rec, frames):
         P, s = rec._proba_and_scores(one)
         P0, s0 = general(rec, one, True)
         np.testing.assert_array_equal(P, P0)
-        np.testing.assert_allclose(s, s0, rtol=1e-12, atol=1e-15)
+        np.testing.assert_array_equal(s, s0)
         np.testing.assert_array_equal(rec._proba_and_novelty(one, False)[0],
                                       general(rec, one, False)[0])
         np.testing.assert_allclose(P[0], P_all[k], rtol=0, atol=5e-5)
         np.testing.assert_allclose(s[0], s_all[k], rtol=1e-4, atol=1e-6)
         # every statistic, not only the one that decides the score
-        np.testing.assert_allclose(plan_statistics(rec, one), general_statistics(rec, one),
-                                   rtol=1e-12, atol=1e-15)
+        np.testing.assert_array_equal(plan_statistics(rec, one), general_statistics(rec, one))
 
 
 def general_statistics(rec, one):
@@ -97,14 +97,38 @@ def frames():
     return room_frames()
 
 
+def fine_tuned(**params):
+    """A recognizer whose fine-tuning moves its DBN away from the generative one (noisy
+    frames in shuffled order, three runs), and its frames."""
+    X, y = room_frames(n_per=60)
+    rng = np.random.default_rng(0)
+    order = rng.permutation(len(y))
+    X = np.clip(X[order] + 0.25 * rng.standard_normal(X.shape), 0, 1).astype(np.float32)
+    rec = PlaceRecognizer(**SMALL, fine_tune=True, **params,
+                          fine_tune_params={"max_epochs": 4, "learning_rate": 1e-3})
+    rec.fit(X, y[order], lengths=[60] * 3)
+    tuned, generative = rec.pipeline_.named_steps["dbn"], rec.novelty_dbn_
+    assert all(np.abs(a.components_ - b.components_).max() > 1e-4
+               for a, b in zip(tuned.layers_, generative.layers_, strict=True))
+    return rec, X
+
+
+@pytest.mark.parametrize("params", [{}, {"dbn_params": {"output": "all"}}],
+                         ids=["top", "all-layers"])
+def test_a_fine_tuned_recognizer_is_the_general_path_to_the_bit(params):
+    rec, X = fine_tuned(**params)
+    assert not rec._novelty_shares_dbn()
+    assert_same_as_general(rec, probe_frames(X))
+
+
 @pytest.mark.parametrize("params", [
     {"fine_tune": False},                                  # the novelty model's DBN shared
-    {"fine_tune": True, "fine_tune_params": {"max_epochs": 2}},   # a generative DBN apart
     {"fine_tune": False, "calibration": "temperature"},
     {"fine_tune": False, "dbn_params": {"output": "all"}},
     {"fine_tune": False, "novelty_ranking": "max"},
     {"fine_tune": False, "dbn_params": {"layer_params": [{"learn_sigma": True}, {}]}},
-], ids=["shared", "fine-tuned", "temperature", "all-layers", "max-rank", "sigma"])
+    {"fine_tune": False, "novelty_ranking": "all"},
+], ids=["shared", "temperature", "all-layers", "max-rank", "sigma", "all-rank"])
 def test_one_frame_is_the_general_path_to_the_bit(frames, params):
     X, y = frames
     rec = PlaceRecognizer(**SMALL, **params).fit(X, y)
@@ -127,8 +151,12 @@ def test_two_rooms_and_the_parts_of_older_models(frames):
         det.center_[:9], det.scale_high_[:9], det.scale_low_[:9])
     det.below_cut_ = "max"
     assert_same_as_general(old, probe_frames(X))
+    del det.below_cut_                          # a detector saved before it: the max
+    assert_same_as_general(old, probe_frames(X))
     none = copy.deepcopy(rec)
     del none.novelty_orientation_
+    assert_same_as_general(none, probe_frames(X))
+    none.novelty_threshold_ = np.inf            # nothing to squash under: the max
     assert_same_as_general(none, probe_frames(X))
 
 
@@ -147,11 +175,55 @@ def test_the_plan_is_made_again_when_a_part_is_replaced(frames):
     np.testing.assert_array_equal(after[0], general(rec, one, True)[0])
     rec.fit(X[::-1], y[::-1])                             # a refit: new layers
     np.testing.assert_array_equal(rec._proba_and_scores(one)[0], general(rec, one, True)[0])
+    # a Gaussian layer's sigma, replaced and then edited in place (its 1 / sigma kept)
+    layer = rec.pipeline_.named_steps["dbn"].layers_[0]
+    layer.sigma_ = np.full_like(layer.sigma_, 1.5)
+    np.testing.assert_array_equal(rec._proba_and_scores(one)[1], general(rec, one, True)[1])
+    layer.sigma_[:] = 0.7
+    np.testing.assert_array_equal(rec._proba_and_scores(one)[1], general(rec, one, True)[1])
     # what is read on every frame: the cut and the temperature
     rec.novelty_threshold_ = -1.0
     assert rec.proba_and_novelty(one)[1].tolist() == [True]
     rec.temperature_ = 3.0
     np.testing.assert_array_equal(rec._proba_and_scores(one)[0], general(rec, one, True)[0])
+
+
+def test_a_replaced_generative_dbn_is_read():
+    rec, X = fine_tuned()
+    one = probe_frames(X)[-5:-4].reshape(1, 768)            # noise: above the cut
+    before = rec._proba_and_scores(one)[1]
+    rec.novelty_dbn_ = copy.deepcopy(rec.novelty_dbn_)
+    rec.novelty_dbn_.layers_[0].intercept_hidden_ += 2.0    # the copy's own array
+    after = rec._proba_and_scores(one)[1]
+    np.testing.assert_array_equal(after, general(rec, one, True)[1])
+    assert after != before
+
+
+def test_novelty_parts_of_other_classes_and_unfitted_parts(frames):
+    """A subclass's own methods are called (the general path); an unfitted part is the
+    general path's NotFittedError."""
+    from sklearn.exceptions import NotFittedError
+
+    from tinyplaces.recognition.novelty import NoveltyDetector
+
+    X, y = frames
+    rec = PlaceRecognizer(**SMALL, fine_tune=False).fit(X, y)
+
+    class Doubled(NoveltyDetector):
+        def score_samples(self, S):
+            return 2 * super().score_samples(S)
+
+    one = probe_frames(X)[-5:-4].reshape(1, 768)            # noise: above the cut
+    want = 2 * rec._proba_and_scores(one)[1]
+    doubled = Doubled()
+    doubled.__dict__.update(rec.novelty_.__dict__)
+    rec.novelty_ = doubled
+    assert frame_plan(rec) is None
+    np.testing.assert_array_equal(rec._proba_and_scores(one)[1], want)
+    rec.novelty_ = NoveltyDetector()
+    for path in (rec._proba_and_scores, lambda x: general(rec, x, True)):
+        with pytest.raises(NotFittedError):
+            path(one)
 
 
 def test_no_plan_where_the_general_path_serves(frames):
@@ -173,3 +245,14 @@ def test_uint8_tiny_images_are_what_tiny_images_makes_of_them(frames):
     u8 = (X[:5] * 255).round().astype(np.uint8)
     np.testing.assert_array_equal(rec._tiny(u8), rec.pipeline_.named_steps["tiny"].transform(u8))
     np.testing.assert_array_equal(rec._tiny(u8[:1]), rec._tiny([u8[0]]))
+    step = rec.pipeline_.named_steps["tiny"]
+    step.skipped_ = [{"position": 0}]                  # a call before skipped a frame
+    rec._tiny(u8)
+    assert step.skipped_ == []
+    # an array of another class goes to TinyImages: a masked array's data is not its
+    # values (review)
+    masked = np.ma.masked_array(u8[:1], mask=np.zeros_like(u8[:1], dtype=bool))
+    np.testing.assert_array_equal(rec._tiny(masked), step.transform(masked))
+    step.on_error = "bogus"                            # the parameters are checked
+    with pytest.raises(ValueError, match="on_error"):
+        rec._tiny(u8)

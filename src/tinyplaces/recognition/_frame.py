@@ -13,27 +13,34 @@ path, 0.54 ms through this one, of which the products are about 0.27 ms.
 A :class:`FramePlan` keeps each layer's parameters and runs the layers' own formulas on
 them (``_hidden_input``, ``_free_energy``, ``_mean_hiddens`` given the parameters) and
 the head's (``PlaceRecognizer._softmax``): the same operations in the same order as the
-general path, so that both give the same probabilities to the bit. The frame's
-statistics (:func:`_statistics`) and the detector's score (:func:`_score`) are the
-general path's formulas (``novelty._statistics_matrix``,
+general path. The frame's statistics (:func:`_statistics`) and the detector's score
+(:func:`_score`) are the general path's formulas (``novelty._statistics_matrix``,
 ``NoveltyDetector.score_samples``) written again for one frame, on a vector and
-scalars; their sums run in other orders, 1e-14 apart. A change to a statistic is made in
-both places (and in ``tinyplaces.export``'s graph): ``tests/recognition/test_frame.py``
-compares every statistic of both paths on normal and faulty frames of recognizers of
-every kind, and fails until they agree.
+scalars, with the same sums (``einsum`` where the general path has it: a ``dot`` adds in
+another order, which the variance of a near-uniform frame, a difference of two close
+sums, showed at 1e-10). Probabilities, statistics and scores equal the general path's
+to the bit. A change to a statistic is made in both places (and in
+``tinyplaces.export``'s graph): ``tests/recognition/test_frame.py`` compares every
+statistic of both paths on normal and faulty frames of recognizers of every kind, and
+fails until they agree. Novelty parts of other classes (a subclass of the detector, say)
+are left to the general path, which calls their own methods.
 
 A plan is made on a recognizer's first frame and kept with the objects it was made from
 (the DBNs, their layers and the layers' arrays); it is made again when any of them is
-replaced (a refit, a model loaded, a layer set by hand), as the recognizer's other
-caches are (``_whitening32``, ``_scaled_head``). Arrays edited in place are not seen,
-as there. What is read on every frame (the whitening, the temperature, the head, the
-orientation network, the code bank, the detector and its cut) is read from the
-recognizer then.
+replaced (a refit, a model loaded, a layer set by hand) or a Gaussian layer's
+``sigma_`` changes (compared by value: the plan keeps ``1 / sigma``). Other arrays
+edited in place are read as they are where the plan holds them (the weights and biases)
+and not seen where a cache holds a copy (the float32 whitening, the scaled head), as
+the recognizer's caches always did. What is read on every frame (the whitening, the
+temperature, the head, the orientation network, the code bank, the detector and its
+cut) is read from the recognizer then. The objects kept with a replaced plan stay in
+memory until the next frame makes its new one.
 """
 
 import numpy as np
 from scipy.special import expit
 
+from tinyplaces._validation import check_fitted
 from tinyplaces.recognition.novelty import (
     _CLIPPED,
     _COLUMN,
@@ -41,18 +48,26 @@ from tinyplaces.recognition.novelty import (
     _TOP_MINUS_BOTTOM,
     _VAR_FLOOR,
     STATISTICS,
+    CodeNeighbours,
+    NoveltyDetector,
+    OrientationMLP,
     _strip_index,
 )
 
 __all__ = ["FramePlan", "frame_plan"]
 
 
+def _layers(dbn):
+    """A DBN's layers (or a list of layers, which the novelty model also takes)."""
+    return list(getattr(dbn, "layers_", dbn))
+
+
 def _layer_sources(dbn):
-    """The objects a plan of ``dbn``'s layers depends on."""
-    out = [dbn, dbn.layers_]
-    for layer in dbn.layers_:
-        out += [layer, layer.components_, layer.intercept_hidden_,
-                layer.intercept_visible_, getattr(layer, "sigma_", None)]
+    """The objects a plan of ``dbn``'s layers depends on (a Gaussian layer's ``sigma_``
+    is compared by value: :meth:`FramePlan.fresh`)."""
+    out = [dbn, getattr(dbn, "layers_", None)]
+    for layer in _layers(dbn):
+        out += [layer, layer.components_, layer.intercept_hidden_, layer.intercept_visible_]
     return out
 
 
@@ -72,11 +87,21 @@ class FramePlan:
 
     def __init__(self, rec):
         self.dbn = rec._step("dbn")
-        self.layers = [(layer, layer._params()) for layer in self.dbn.layers_]
+        self.layers = [(layer, layer._params()) for layer in _layers(self.dbn)]
         novelty = rec._novelty_dbn()
         self.shared = novelty is self.dbn     # the classifier's DBN is the novelty model's
         self.novelty_layers = self.layers if self.shared else [
-            (layer, layer._params()) for layer in novelty.layers_]
+            (layer, layer._params()) for layer in _layers(novelty)]
+        # a Gaussian layer's kept parameters hold 1 / sigma, or none where sigma is 1: a
+        # sigma_ edited in place (not replaced) makes them stale, which fresh() sees
+        self._sigmas = [(layer, layer.sigma_.tobytes()) for layer, _ in
+                        self.layers + ([] if self.shared else self.novelty_layers)
+                        if getattr(layer, "sigma_", None) is not None]
+
+    def fresh(self):
+        """Whether every Gaussian layer's ``sigma_`` holds what the plan was made with
+        (its bytes: 1 us, against 5 us for ``np.array_equal``)."""
+        return all(layer.sigma_.tobytes() == kept for layer, kept in self._sigmas)
 
     @staticmethod
     def _codes(layers, H):
@@ -117,39 +142,43 @@ def _statistics(t, F, H, top, orientation, neighbours):
     the first RBM's free energies ``F`` (2,) and hidden probabilities ``H`` (2,
     n_hidden) of the frame and its rotated copy and the top layer's code ``top``: the
     same formulas, on vectors and scalars (a matrix's reductions along its rows cost
-    several times a vector's for one frame). (11,) float64."""
+    several times a vector's for one frame). Each sum is the one of the general path
+    (``einsum`` of a vector adds in the order of ``einsum`` of a matrix's row; a
+    ``dot`` does not, and a variance of a near-uniform frame, a difference of two
+    such sums, showed it at 1e-10). (11,) float64."""
     S = np.empty(len(STATISTICS))
     S[_COLUMN["free_energy"]] = F[0]
     S[_COLUMN["upside_down"]] = F[0] - F[1]
     x = t.astype(np.float64)
-    total = x.sum()
-    mean = total / 768
+    mean = x.sum() / 768
     if orientation is None:
         S[_COLUMN["orientation"]] = 0
     elif isinstance(orientation, np.ndarray):             # the read-out of older models
-        S[_COLUMN["orientation"]] = (H[0] - H[1]).astype(np.float64) @ orientation
+        S[_COLUMN["orientation"]] = ((H[:1] - H[1:]).astype(np.float64) @ orientation)[0]
     else:                                                 # OrientationMLP.decision_function
+        check_fitted(orientation, "coef_output_")
         WW, bb, aa, width, stride = orientation._scoring()
         d = x - mean                                      # novelty._standardised
-        d /= np.sqrt(max((d @ d) / 768, _VAR_FLOOR))
+        d /= np.sqrt(max(np.einsum("i,i->", d, d) / 768, _VAR_FLOOR))
         strips = d if width == 32 else d[_strip_index(width, stride)]
         S[_COLUMN["orientation"]] = (np.tanh(strips @ WW + bb) @ aa).sum()
     if neighbours is None:
         S[_COLUMN["neighbour"]] = 0
     else:                                                 # CodeNeighbours.distance
+        check_fitted(neighbours, "bank_")
         z = (top.astype(np.float64) - neighbours.mean_) / neighbours.scale_
-        z /= max(np.sqrt(z @ z), 1e-12)
-        best = float((z.astype(np.float32) @ neighbours.bank_.T).max())
+        z /= max(np.sqrt(np.einsum("i,i->", z, z)), 1e-12)
+        best = float((z[None].astype(np.float32) @ neighbours.bank_.T).max())
         S[_COLUMN["neighbour"]] = np.sqrt(max(2 - 2 * best, 0))
     # novelty._frame_statistics
-    var = max((x @ x) / 768 - mean**2, _VAR_FLOOR)
+    var = max(np.einsum("i,i->", x, x) / 768 - mean**2, _VAR_FLOOR)
     T = x.reshape(24, 32)
     S[_COLUMN["mean"]] = mean
     S[_COLUMN["contrast"]] = 0.5 * np.log(var)
     S[_COLUMN["roughness_x"]] = np.log(
         _detail(T[:, 1:] - T[:, :-1]) / _detail(T[:, 2:] - T[:, :-2]))
     S[_COLUMN["roughness_y"]] = np.log(_detail(T[1:] - T[:-1]) / _detail(T[2:] - T[:-2]))
-    S[_COLUMN["upright"]] = (x @ _TOP_MINUS_BOTTOM) / np.sqrt(var)
+    S[_COLUMN["upright"]] = (x[None] @ _TOP_MINUS_BOTTOM)[0] / np.sqrt(var)
     S[_COLUMN["clipped"]] = (t >= _CLIPPED).sum() / 768
     S[_COLUMN["darkest"]] = x.min()
     return S
@@ -157,37 +186,51 @@ def _statistics(t, F, H, top, orientation, neighbours):
 
 def _detail(d):
     """The mean squared difference ``d`` (rows, columns), floored."""
-    d = d.ravel()
-    return (d @ d) / len(d) + _DETAIL_FLOOR
+    return np.einsum("ij,ij->", d, d) / d.size + _DETAIL_FLOOR
 
 
 def _score(det, S):
     """``NoveltyDetector.score_samples`` of one frame's statistics ``S`` (11,): a
     float."""
+    check_fitted(det, "novelty_threshold_")
     S = S[:len(det.center_)]        # a detector saved before the later statistics existed
     d = S - det.center_
     Z = np.maximum(d / det.scale_high_, -d / det.scale_low_)
     top = Z.max()
     tau = det.novelty_threshold_
-    if getattr(det, "below_cut_", "max") == "max" or not np.isfinite(tau) or top > tau \
-            or np.isnan(top):
+    # a detector saved before below_cut existed ranks by the max, as it did
+    if getattr(det, "below_cut_", "max") == "max" or not np.isfinite(tau):
         return float(top)
-    t = Z[det._ranked()].sum()
+    columns = det._ranked()         # an unknown below_cut_ raises, as score_samples does
+    if top > tau or np.isnan(top):
+        return float(top)
+    t = Z[columns].sum()
     return float(tau * (t / (t + det.sum_median_)))
 
 
 def frame_plan(rec):
     """The :class:`FramePlan` of a fitted recognizer (made on its first frame, then
     kept), or None where the general path serves it: features other than the DBN's, an
-    SVM head, layers not in float32."""
-    if rec.features != "dbn" or rec.head != "softmax":
+    SVM head, layers not in float32, or novelty parts of other classes than tinyplaces'
+    own (a subclass's methods are the general path's to call)."""
+    if rec.features != "dbn" or rec.head != "softmax" or rec._step("dbn") is None:
+        return None
+    parts = (type(getattr(rec, "novelty_", None)),
+             type(getattr(rec, "novelty_orientation_", None)),
+             type(getattr(rec, "novelty_neighbours_", None)))
+    if parts[0] is not NoveltyDetector or parts[1] not in _ORIENTATIONS \
+            or parts[2] not in _NEIGHBOURS:
         return None
     sources = _sources(rec)
     ids = tuple(map(id, sources))
     kept = getattr(rec, "_frame_plan", None)
     # the sources are kept with the plan, so their ids stay theirs
-    if kept is None or kept[1] != ids:
+    if kept is None or kept[1] != ids or (kept[2] is not None and not kept[2].fresh()):
         float32 = all(s.components_.dtype == np.float32 for s in sources
                       if hasattr(s, "components_"))
         kept = rec._frame_plan = (sources, ids, FramePlan(rec) if float32 else None)
     return kept[2]
+
+
+_ORIENTATIONS = (OrientationMLP, np.ndarray, type(None))
+_NEIGHBOURS = (CodeNeighbours, type(None))

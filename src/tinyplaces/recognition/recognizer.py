@@ -902,11 +902,16 @@ class PlaceRecognizer(ClassifierMixin, TransformerMixin, BaseEstimator):
         return self._tiny(X)
 
     def _tiny(self, X):
+        from tinyplaces.preprocessing import TinyImages
+
         check_fitted(self, "pipeline_")
         step = self._step("tiny")
-        if isinstance(X, np.ndarray) and X.dtype == np.uint8 and X.shape[1:] == (24, 32):
+        if (type(X) is np.ndarray and X.dtype == np.uint8 and X.shape[1:] == (24, 32)
+                and type(step) is TinyImages):
             # tiny images as a camera's loop makes them (OnlineRecognizer.step): what
-            # TinyImages.transform makes of them, without its 30 us of dispatch a frame
+            # TinyImages.transform makes of them (its parameters checked), without its
+            # 30 us of dispatch a frame
+            step._check_params()
             step.skipped_ = []
             return X.reshape(len(X), 768).astype(np.float32) / np.float32(255)
         return step.transform(X)   # (n, 768) float32
