@@ -256,3 +256,30 @@ def test_uint8_tiny_images_are_what_tiny_images_makes_of_them(frames):
     step.on_error = "bogus"                            # the parameters are checked
     with pytest.raises(ValueError, match="on_error"):
         rec._tiny(u8)
+
+
+def test_one_file_is_what_tiny_images_makes_of_it(frames, tmp_path):
+    """predict([path])'s own read of one file: the same tiny image as TinyImages', and a
+    file it cannot read left to TinyImages, which says why (or skips it, as set)."""
+    from PIL import Image
+
+    X, y = frames
+    rec = PlaceRecognizer(**SMALL, fine_tune=False).fit(X, y)
+    step = rec.pipeline_.named_steps["tiny"]
+    rng = np.random.default_rng(0)
+    frame = (rng.random((480, 640, 3)) * 255).astype(np.uint8)
+    for name in ("frame.jpeg", "frame.png"):
+        Image.fromarray(frame).save(tmp_path / name)
+        for path in (str(tmp_path / name), tmp_path / name):
+            np.testing.assert_array_equal(rec._tiny([path]), step.transform([path]))
+    (tmp_path / "bad.jpeg").write_bytes(b"\xff\xd8 not a JPEG")
+    with pytest.raises(ValueError, match="bad.jpeg"):
+        rec._tiny([str(tmp_path / "bad.jpeg")])
+    with pytest.raises(ValueError, match="missing.jpeg"):
+        rec._tiny([str(tmp_path / "missing.jpeg")])
+    step.on_error = "skip"
+    with pytest.warns(UserWarning, match="bad.jpeg"):
+        assert rec._tiny([str(tmp_path / "bad.jpeg")]).shape == (0, 768)
+    assert [r["source"] for r in step.skipped_] == [str(tmp_path / "bad.jpeg")]
+    rec._tiny([str(tmp_path / "frame.jpeg")])
+    assert step.skipped_ == []

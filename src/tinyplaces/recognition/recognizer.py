@@ -32,6 +32,7 @@ networks", Science 313, 2006.
 """
 
 import copy
+import os
 from numbers import Integral, Real
 
 import numpy as np
@@ -903,17 +904,24 @@ class PlaceRecognizer(ClassifierMixin, TransformerMixin, BaseEstimator):
 
     def _tiny(self, X):
         from tinyplaces.preprocessing import TinyImages
+        from tinyplaces.preprocessing.tiny import tiny_chunk
 
         check_fitted(self, "pipeline_")
         step = self._step("tiny")
-        if (type(X) is np.ndarray and X.dtype == np.uint8 and X.shape[1:] == (24, 32)
-                and type(step) is TinyImages):
-            # tiny images as a camera's loop makes them (OnlineRecognizer.step): what
-            # TinyImages.transform makes of them (its parameters checked), without its
-            # 30 us of dispatch a frame
-            step._check_params()
-            step.skipped_ = []
-            return X.reshape(len(X), 768).astype(np.float32) / np.float32(255)
+        if type(step) is TinyImages:
+            # one frame as a robot's loop hands it over: what TinyImages.transform makes
+            # of it (its parameters checked), without its dispatch (30 us for tiny
+            # images, 50 us for a file)
+            if type(X) is np.ndarray and X.dtype == np.uint8 and X.shape[1:] == (24, 32):
+                step._check_params()              # tiny images (OnlineRecognizer.step)
+                step.skipped_ = []
+                return X.reshape(len(X), 768).astype(np.float32) / np.float32(255)
+            if type(X) is list and len(X) == 1 and isinstance(X[0], (str, os.PathLike)):
+                step._check_params()              # one file (predict([path]))
+                images, errors = tiny_chunk([(os.fspath(X[0]), "")], step.fast)
+                if not errors:   # else TinyImages reads it again and says why (on_error)
+                    step.skipped_ = []
+                    return images.reshape(1, 768).astype(np.float32) / np.float32(255)
         return step.transform(X)   # (n, 768) float32
 
     def _proba(self, T, W=None, codes=None):
