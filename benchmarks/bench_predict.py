@@ -14,6 +14,10 @@ frames, the novelty model):
 - the same with novelty on: ``rec.predict(paths, novelty=True)``,
   ``rec.predict([path], novelty=True)``, and the robot loop of the README (decode once,
   probabilities, novelty, filter update, decision);
+- the robot loop as a camera drives it, at 30 frames/s (a sleep between frames, 300
+  frames), with each engine, beside the same frames back to back in alternate rounds:
+  between a camera's frames other work takes the caches, so each frame reads the
+  decoder's tables and the model's weights from memory;
 - what bounds one frame: its decode alone (``rec.tiny_images([path])``, libjpeg-turbo's
   reduced-scale decode), and one frame with novelty on when the products may use every
   BLAS thread (``tinyplaces._threads.FEW_FRAMES = 0``; by default the products of a few
@@ -154,6 +158,36 @@ def robot_loop(rec, paths):
     return {k: percentiles(v) for k, v in times.items()}
 
 
+def paced_loop(rec, paths, rate=30.0, n=300):
+    """The robot loop as a camera drives it: ``OnlineRecognizer.step`` on ``n`` frames
+    ``1 / rate`` s apart (sleeping between them), with each engine, and tinyplaces on
+    the same frames back to back, in alternate rounds. Between a camera's frames other
+    work (the host's other tenants, on a robot its other nodes) takes the caches the
+    decoder and the model's weights were in, and the core may idle: each frame then
+    reads them from memory."""
+    from tinyplaces.exceptions import InputError
+    from tinyplaces.recognition import OnlineRecognizer
+
+    frames = [Path(p).read_bytes() for p in paths[:n]]
+    runs = {"paced": (OnlineRecognizer(rec), 1 / rate),
+            "back_to_back": (OnlineRecognizer(rec), 0.0)}
+    try:
+        runs["paced_onnxruntime"] = (OnlineRecognizer(rec, engine="onnxruntime"), 1 / rate)
+    except InputError:
+        pass                                              # no onnx / onnxruntime
+    times = {k: [] for k in runs}
+    for _ in range(2):
+        for kind, (online, gap) in runs.items():
+            online.reset()
+            for i, f in enumerate(frames):
+                if gap:
+                    time.sleep(gap)
+                t0 = time.perf_counter()
+                online.step(f, stamp=i / rate)
+                times[kind].append(time.perf_counter() - t0)
+    return {"rate_per_s": rate, **{k: percentiles(v) for k, v in times.items()}}
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=1000)
@@ -234,6 +268,7 @@ def main():
 
         onnx = onnx_latency(rec, paths)
         robot = robot_loop(rec, paths)
+        paced = paced_loop(rec, paths)
 
     n = len(paths)
     res = {
@@ -266,6 +301,7 @@ def main():
     if onnx is not None:
         res["model_only_tiny_to_probabilities"] = onnx
     res["robot_loop_online_step"] = robot
+    res["robot_loop_at_camera_rate"] = paced
     t = res["tinyplaces"]
     print(f"batch: {t['batch_frames_per_s']:.0f} frames/s "
           f"(peer PIL resize {res['peer_pil_resize']['batch_frames_per_s']:.0f}; "
@@ -303,6 +339,14 @@ def main():
         print(f"robot loop, OnlineRecognizer.step on JPEG bytes (decode, novelty, filter), "
               f"engine {k}: median {r['median_ms']:.3f} ms, p99 {r['p99_ms']:.3f} ms "
               f"(target p99 < 2 ms: {'met' if r['p99_ms'] < 2 else 'NOT met'})")
+    pc, bb = paced["paced"], paced["back_to_back"]
+    po = paced.get("paced_onnxruntime")
+    print(f"robot loop at {paced['rate_per_s']:.0f} frames/s (a sleep between frames), engine "
+          f"tinyplaces: median {pc['median_ms']:.3f} ms, p99 {pc['p99_ms']:.3f} ms"
+          + ("" if po is None else f"; onnxruntime: median {po['median_ms']:.3f} ms, p99 "
+             f"{po['p99_ms']:.3f} ms")
+          + f"; tinyplaces on the same frames back to back: median {bb['median_ms']:.3f} ms, "
+          f"p99 {bb['p99_ms']:.3f} ms")
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(res, indent=1) + "\n")
