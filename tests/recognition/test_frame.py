@@ -67,6 +67,7 @@ def assert_same_as_general(rec, frames):
         np.testing.assert_array_equal(s, s0)
         np.testing.assert_array_equal(rec._proba_and_novelty(one, False)[0],
                                       general(rec, one, False)[0])
+        np.testing.assert_array_equal(rec.predict_proba(one), general(rec, one, False)[0])
         np.testing.assert_allclose(P[0], P_all[k], rtol=0, atol=5e-5)
         np.testing.assert_allclose(s[0], s_all[k], rtol=1e-4, atol=1e-6)
         # every statistic, not only the one that decides the score

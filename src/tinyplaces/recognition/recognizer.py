@@ -895,7 +895,8 @@ class PlaceRecognizer(ClassifierMixin, TransformerMixin, BaseEstimator):
                                  "head='softmax' for thresholds and the temporal filter).")
         T = self._tiny(X)
         with few_frames(len(T)):
-            return self._proba(T)[0]
+            plan = frame_plan(self) if len(T) == 1 else None   # one frame (recognition._frame)
+            return plan(self, T, False)[0] if plan is not None else self._proba(T)[0]
 
     def tiny_images(self, X):
         """The tiny images of ``X`` (n, 768) float32, as the recognizer makes them: decode
