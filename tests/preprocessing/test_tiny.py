@@ -634,3 +634,46 @@ def test_sparse_input_is_refused_by_name_and_array_likes_are_arrays():
             return T
 
     np.testing.assert_array_equal(TinyImages().transform(ArrayLike()), T)
+
+
+def test_one_frame_shortcuts_are_the_general_routes(tmp_path):
+    """TinyImages.transform of uint8 tiny images and of one file, which skip its dispatch
+    (a robot's frame): the same as the general routes (a list of the arrays; the file
+    among others, averaged in a batch), errors and skips as those make them, the
+    parameters checked, and arrays of other classes left to the general route."""
+    rng = np.random.default_rng(0)
+    u8 = rng.integers(0, 256, (5, 24, 32), dtype=np.uint8)
+    step = TinyImages()
+    np.testing.assert_array_equal(step.transform(u8), step.transform(list(u8)))
+    frame = rng.integers(0, 256, (480, 640, 3), dtype=np.uint8)
+    for name in ("frame.jpeg", "frame.png"):
+        Image.fromarray(frame).save(tmp_path / name)
+        for path in (str(tmp_path / name), tmp_path / name):
+            np.testing.assert_array_equal(step.transform([path]),
+                                          step.transform([path, path])[:1])
+    (tmp_path / "bad.jpeg").write_bytes(b"\xff\xd8 not a JPEG")
+    with pytest.raises(ValueError, match="bad.jpeg"):
+        step.transform([str(tmp_path / "bad.jpeg")])
+    with pytest.raises(ValueError, match="missing.jpeg"):
+        step.transform([str(tmp_path / "missing.jpeg")])
+    step.on_error = "skip"
+    with pytest.warns(UserWarning, match="bad.jpeg"):
+        assert step.transform([str(tmp_path / "bad.jpeg")]).shape == (0, 768)
+    assert [r["source"] for r in step.skipped_] == [str(tmp_path / "bad.jpeg")]
+    step.transform([str(tmp_path / "frame.jpeg")])
+    assert step.skipped_ == []
+    with pytest.warns(UserWarning, match="bad.jpeg"):
+        step.transform([str(tmp_path / "bad.jpeg")])
+    step.transform(u8)
+    assert step.skipped_ == []
+    # a masked array takes the general route, which reads its data as a plain array
+    # (the shortcut would keep the mask, and a recognizer answered wrongly: review)
+    masked = np.ma.masked_array(u8[:1], mask=u8[:1] > 128)
+    got = step.transform(masked)
+    assert type(got) is np.ndarray
+    np.testing.assert_array_equal(got, step.transform(np.asarray(masked)))
+    step.on_error = "bogus"                            # the parameters are checked
+    with pytest.raises(ValueError, match="on_error"):
+        step.transform(u8)
+    with pytest.raises(ValueError, match="on_error"):
+        step.transform([str(tmp_path / "frame.jpeg")])

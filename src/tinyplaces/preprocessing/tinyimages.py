@@ -31,7 +31,7 @@ from tinyplaces._validation import Integral, StrOptions
 from tinyplaces.datasets import FrameIndex
 from tinyplaces.datasets._sources import warn_skipped
 from tinyplaces.exceptions import InputError
-from tinyplaces.preprocessing.tiny import HEIGHT, WIDTH, _tiny_images, tiny_frame
+from tinyplaces.preprocessing.tiny import HEIGHT, WIDTH, _tiny_images, tiny_chunk, tiny_frame
 
 __all__ = ["TinyImages", "as_locations"]
 
@@ -252,6 +252,18 @@ class TinyImages(TransformerMixin, BaseEstimator):
             One row per frame (per readable frame with ``on_error="skip"``).
         """
         self._check_params()
+        # one frame as a robot's loop hands it over, without the dispatch below (30 us a
+        # frame for tiny images, 50 us for a file): tiny images as OnlineRecognizer.step
+        # makes them (what _from_arrays makes of them), one file (what _tiny_images does
+        # with one, which a file it cannot read goes on to, to be reported or skipped)
+        if type(X) is np.ndarray and X.dtype == np.uint8 and X.shape[1:] == (HEIGHT, WIDTH):
+            self.skipped_ = []
+            return _from_tiny(X.reshape(len(X), N_PIXELS))
+        if type(X) is list and len(X) == 1 and isinstance(X[0], (str, os.PathLike)):
+            images, errors = tiny_chunk([(os.fspath(X[0]), "")], self.fast)
+            if not errors:
+                self.skipped_ = []
+                return _from_tiny(images.reshape(1, N_PIXELS))
         if hasattr(X, "images") and hasattr(X, "index"):  # a TinyStore
             X = X.images
         if sparse.issparse(X):

@@ -32,7 +32,6 @@ networks", Science 313, 2006.
 """
 
 import copy
-import os
 from numbers import Integral, Real
 
 import numpy as np
@@ -895,8 +894,7 @@ class PlaceRecognizer(ClassifierMixin, TransformerMixin, BaseEstimator):
                                  "head='softmax' for thresholds and the temporal filter).")
         T = self._tiny(X)
         with few_frames(len(T)):
-            plan = frame_plan(self) if len(T) == 1 else None   # one frame (recognition._frame)
-            return plan(self, T, False)[0] if plan is not None else self._proba(T)[0]
+            return self._probabilities(T)
 
     def tiny_images(self, X):
         """The tiny images of ``X`` (n, 768) float32, as the recognizer makes them: decode
@@ -904,26 +902,14 @@ class PlaceRecognizer(ClassifierMixin, TransformerMixin, BaseEstimator):
         return self._tiny(X)
 
     def _tiny(self, X):
-        from tinyplaces.preprocessing import TinyImages
-        from tinyplaces.preprocessing.tiny import tiny_chunk
-
         check_fitted(self, "pipeline_")
-        step = self._step("tiny")
-        if type(step) is TinyImages:
-            # one frame as a robot's loop hands it over: what TinyImages.transform makes
-            # of it (its parameters checked), without its dispatch (30 us for tiny
-            # images, 50 us for a file)
-            if type(X) is np.ndarray and X.dtype == np.uint8 and X.shape[1:] == (24, 32):
-                step._check_params()              # tiny images (OnlineRecognizer.step)
-                step.skipped_ = []
-                return X.reshape(len(X), 768).astype(np.float32) / np.float32(255)
-            if type(X) is list and len(X) == 1 and isinstance(X[0], (str, os.PathLike)):
-                step._check_params()              # one file (predict([path]))
-                images, errors = tiny_chunk([(os.fspath(X[0]), "")], step.fast)
-                if not errors:   # else TinyImages reads it again and says why (on_error)
-                    step.skipped_ = []
-                    return images.reshape(1, 768).astype(np.float32) / np.float32(255)
-        return step.transform(X)   # (n, 768) float32
+        return self._step("tiny").transform(X)   # (n, 768) float32
+
+    def _probabilities(self, T):
+        """:meth:`_proba`'s probabilities of tiny images ``T``, one frame through its
+        kept plan (``recognition._frame``)."""
+        plan = frame_plan(self) if len(T) == 1 else None
+        return plan(self, T, False)[0] if plan is not None else self._proba(T)[0]
 
     def _proba(self, T, W=None, codes=None):
         """Probabilities of tiny images ``T`` (n, 768), and their whitened frames ``W``
@@ -1137,8 +1123,7 @@ class PlaceRecognizer(ClassifierMixin, TransformerMixin, BaseEstimator):
                 self.predict_proba(X)                      # raises, saying why
             T = self._tiny(X)
             with few_frames(len(T)):
-                plan = frame_plan(self) if len(T) == 1 else None
-                return plan(self, T, False) if plan is not None else (self._proba(T)[0], None)
+                return self._probabilities(T), None
         P, score = self._proba_and_scores(X)
         return P, score > self.novelty_threshold_
 
